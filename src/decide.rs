@@ -50,6 +50,9 @@ pub struct DecideConfig {
     /// Weight of stereo free space against the classifier when choosing a heading inside the
     /// winning side and when vetoing the classifier (default 0.5; 0 = classifier only).
     pub stereo_weight: f32,
+    /// After this many low-confidence stops in a row the robot turns in place to look
+    /// elsewhere, instead of waiting forever (default 3; 0 = never).
+    pub turn_after_stops: u32,
 }
 
 impl Default for DecideConfig {
@@ -64,6 +67,7 @@ impl Default for DecideConfig {
             smoothing: 3,
             hysteresis: 0.1,
             stereo_weight: 0.5,
+            turn_after_stops: 3,
         }
     }
 }
@@ -139,9 +143,41 @@ pub enum Action {
     Stop { then_turn_deg: Option<i8> },
 }
 
+/// A failure outside perception that forces a Stop (raised by the agent, not the decider).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Fault {
+    /// The cameras stopped delivering pairs (unplugged, timed out).
+    CameraLost,
+    /// The cameras deliver the same picture again and again.
+    CameraFrozen,
+    /// A corrupt pair arrived.
+    CorruptFrame,
+    /// A model failed to run.
+    ModelError,
+    /// The robot did not acknowledge a command.
+    LinkLost,
+    /// The operator asked for a stop (dashboard, signal).
+    Operator,
+}
+
+impl Fault {
+    pub fn name(self) -> &'static str {
+        match self {
+            Fault::CameraLost => "camera lost",
+            Fault::CameraFrozen => "camera frozen",
+            Fault::CorruptFrame => "corrupt frame",
+            Fault::ModelError => "model error",
+            Fault::LinkLost => "link lost",
+            Fault::Operator => "operator stop",
+        }
+    }
+}
+
 /// Why the decider chose its action.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Reason {
+    /// A fault outside perception (camera, model, link, operator).
+    Fault(Fault),
     /// Neither the classifier nor stereo gave anything.
     NoPerception,
     /// Stereo saw an obstacle this close in the path (metres).
@@ -168,6 +204,7 @@ pub enum Reason {
 impl fmt::Display for Reason {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match *self {
+            Reason::Fault(fault) => write!(f, "fault: {}", fault.name()),
             Reason::NoPerception => write!(f, "no perception (classifier and stereo both failed)"),
             Reason::ObstacleAhead { distance_m } => {
                 write!(f, "obstacle {distance_m:.2} m ahead")
@@ -216,6 +253,40 @@ impl Decision {
     pub fn is_stop(&self) -> bool {
         matches!(self.action, Action::Stop { .. })
     }
+
+    /// A Stop forced by `fault`.
+    pub fn fault(fault: Fault) -> Decision {
+        Decision {
+            action: Action::Stop {
+                then_turn_deg: None,
+            },
+            reason: Reason::Fault(fault),
+        }
+    }
+
+    /// The decision as a direction label, for scoring the agent against labelled data: a move
+    /// (or a stop followed by a turn) by the sign of its heading, Blocked for a stop without a
+    /// way out or one the classifier or stereo called blocked.
+    pub fn label(&self) -> Label {
+        if matches!(
+            self.reason,
+            Reason::ClassifiedBlocked { .. } | Reason::StereoBlocked
+        ) {
+            return Label::Blocked;
+        }
+        match self.action {
+            Action::Move(m) if m.turn_deg > 0 => Label::Left,
+            Action::Move(m) if m.turn_deg < 0 => Label::Right,
+            Action::Move(_) => Label::Straight,
+            Action::Stop {
+                then_turn_deg: Some(t),
+            } if t > 0 => Label::Left,
+            Action::Stop {
+                then_turn_deg: Some(t),
+            } if t < 0 => Label::Right,
+            Action::Stop { .. } => Label::Blocked,
+        }
+    }
 }
 
 /// The stateful decision stage.
@@ -224,6 +295,7 @@ pub struct Decider {
     cfg: DecideConfig,
     history: heapless::Deque<[f32; 4], MAX_SMOOTHING>,
     last_side: Option<Label>,
+    unsure_stops: u32,
 }
 
 impl Decider {
@@ -234,6 +306,7 @@ impl Decider {
             cfg,
             history: heapless::Deque::new(),
             last_side: None,
+            unsure_stops: 0,
         })
     }
 
@@ -317,8 +390,16 @@ impl Decider {
         let prob = avg[label.index()];
         if prob < cfg.stop_confidence {
             self.last_side = None;
-            return stop(None, Reason::LowConfidence { prob });
+            self.unsure_stops += 1;
+            let turn = (cfg.turn_after_stops > 0 && self.unsure_stops >= cfg.turn_after_stops)
+                .then(|| {
+                    self.unsure_stops = 0;
+                    self.history.clear();
+                    freest_turn(p.stereo.as_ref().map(|s| &s.free), Some(&q))
+                });
+            return stop(turn, Reason::LowConfidence { prob });
         }
+        self.unsure_stops = 0;
 
         let mut shortened = prob < cfg.min_confidence;
         let mut step = if shortened {
@@ -658,6 +739,53 @@ mod tests {
             });
         }
         assert!(last.heading_deg() < 0, "{last:?}");
+    }
+
+    #[test]
+    fn persistent_doubt_turns_to_look_elsewhere() {
+        let mut dec = decider();
+        let unsure = Perception {
+            probs: probs(0.3, 0.32, 0.34, 0.04),
+            stereo: None,
+        };
+        assert_eq!(dec.decide(&unsure).action, Action::Stop { then_turn_deg: None });
+        assert_eq!(dec.decide(&unsure).action, Action::Stop { then_turn_deg: None });
+        // The third stop in a row turns (towards the likelier side: right).
+        assert_eq!(
+            dec.decide(&unsure).action,
+            Action::Stop {
+                then_turn_deg: Some(-30)
+            }
+        );
+        assert_eq!(dec.decide(&unsure).action, Action::Stop { then_turn_deg: None });
+    }
+
+    #[test]
+    fn decisions_map_to_labels() {
+        let mv = |t, f| Decision {
+            action: Action::Move(MoveCmd {
+                turn_deg: t,
+                forward_mm: f,
+            }),
+            reason: Reason::NoPerception,
+        };
+        assert_eq!(mv(20, 400).label(), Label::Left);
+        assert_eq!(mv(-10, 400).label(), Label::Right);
+        assert_eq!(mv(0, 400).label(), Label::Straight);
+        let st = |t, reason| Decision {
+            action: Action::Stop { then_turn_deg: t },
+            reason,
+        };
+        assert_eq!(st(Some(30), Reason::ObstacleAhead { distance_m: 0.3 }).label(), Label::Left);
+        assert_eq!(
+            st(Some(30), Reason::ClassifiedBlocked { prob: 0.9 }).label(),
+            Label::Blocked
+        );
+        assert_eq!(Decision::fault(Fault::CameraLost).label(), Label::Blocked);
+        assert_eq!(
+            Decision::fault(Fault::ModelError).reason.to_string(),
+            "fault: model error"
+        );
     }
 
     #[test]

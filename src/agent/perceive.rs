@@ -1,0 +1,347 @@
+//! The perception half of the agent: one stereo pair in, one [`Perception`] out.
+//!
+//! rectify (calibrated cameras only) -> grey -> stereo (disparity, floor, free space, nearest
+//! obstacle) -> floor mask for the classifier (from the segmenter, from stereo, or both) ->
+//! direction classifier. Every buffer is allocated in [`Perceiver::new`]; the per-frame path
+//! only writes into them (tract's inference is the one measured exception). A failing stage
+//! gives a perception without that part (the decision stage then stops or falls back) and
+//! the error is kept for the log, so a bad model or a broken frame never leaves the robot
+//! moving on stale information.
+
+use crate::calib::Rectifier;
+use crate::classify::{Classifier, Probabilities};
+use crate::decide::{Perception, StereoView};
+use crate::image::{FloatMap, Gray, Rgb, rgb_to_gray};
+use crate::rig::Rig;
+use crate::source::StereoFrame;
+use crate::stereo::pipeline::{PipelineConfig, StereoPipeline};
+use serde::{Deserialize, Serialize};
+use std::time::Duration;
+use thiserror::Error;
+
+/// Where the classifier's floor mask comes from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum MaskSource {
+    /// The monocular floor segmenter on the left image (the thesis's best pipeline).
+    Segmenter,
+    /// The stereo floor mask (floor plane fitted to disparity).
+    Stereo,
+    /// Floor where the segmenter says floor and stereo does not see an obstacle there.
+    Fused,
+}
+
+impl std::str::FromStr for MaskSource {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "segmenter" => Ok(MaskSource::Segmenter),
+            "stereo" => Ok(MaskSource::Stereo),
+            "fused" => Ok(MaskSource::Fused),
+            other => Err(format!(
+                "unknown mask source {other:?} (expected segmenter, stereo or fused)"
+            )),
+        }
+    }
+}
+
+/// A monocular floor segmenter: left RGB in, floor mask (255 floor / 0 other) out at the
+/// image's size. Implemented by the int8 segmentation network; tests use simple stand-ins.
+pub trait FloorSegmenter: Send {
+    fn segment(&mut self, left: &Rgb, mask: &mut Gray) -> Result<(), String>;
+}
+
+/// Why a stage of perception failed for one frame.
+#[derive(Debug, Error)]
+pub enum PerceiveError {
+    #[error("frame is {got_w}x{got_h}, the pipeline was built for {want_w}x{want_h}")]
+    FrameSize {
+        got_w: usize,
+        got_h: usize,
+        want_w: usize,
+        want_h: usize,
+    },
+    #[error("rectification: {0}")]
+    Rectify(String),
+    #[error("stereo: {0}")]
+    Stereo(String),
+    #[error("segmenter: {0}")]
+    Segment(String),
+    #[error("classifier: {0}")]
+    Classify(String),
+}
+
+/// Time spent in each stage of one frame.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct StageTimings {
+    pub rectify: Duration,
+    pub stereo: Duration,
+    pub segment: Duration,
+    pub classify: Duration,
+}
+
+impl StageTimings {
+    pub fn total(&self) -> Duration {
+        self.rectify + self.stereo + self.segment + self.classify
+    }
+}
+
+/// Everything built once for a rig.
+pub struct Perceiver {
+    rig: Rig,
+    rectifier: Option<Rectifier>,
+    stereo: StereoPipeline,
+    segmenter: Option<Box<dyn FloorSegmenter>>,
+    classifier: Option<Classifier>,
+    mask_source: MaskSource,
+    // Buffers.
+    gray_raw: (Gray, Gray),
+    gray: (Gray, Gray),
+    seg_mask: Gray,
+    mask: Gray,
+    // Last frame's results.
+    probs: Option<Probabilities>,
+    stereo_view: Option<StereoView>,
+    matched_fraction: f32,
+    timings: StageTimings,
+    errors: heapless::Vec<PerceiveError, 4>,
+}
+
+/// Stopwatch on the agent's clock-independent monotonic time (stage timings are measurements,
+/// not control inputs, so they use `Instant` directly).
+fn since(t: std::time::Instant) -> Duration {
+    t.elapsed()
+}
+
+impl Perceiver {
+    /// Builds every stage. `rectifier` is `None` for sources that deliver rectified frames
+    /// (the simulator, recordings of rectified frames); `segmenter`/`classifier` may be absent,
+    /// in which case the decision rests on what is left.
+    pub fn new(
+        rig: &Rig,
+        stereo: PipelineConfig,
+        rectifier: Option<Rectifier>,
+        segmenter: Option<Box<dyn FloorSegmenter>>,
+        classifier: Option<Classifier>,
+        mask_source: MaskSource,
+    ) -> Result<Perceiver, PerceiveError> {
+        let (w, h) = (rig.width as usize, rig.height as usize);
+        if let Some(r) = &rectifier {
+            if r.size() != (w, h) {
+                return Err(PerceiveError::Rectify(format!(
+                    "rectifier built for {}x{}, frames are {w}x{h}",
+                    r.size().0,
+                    r.size().1
+                )));
+            }
+        }
+        let stereo =
+            StereoPipeline::new(rig, stereo).map_err(|e| PerceiveError::Stereo(e.to_string()))?;
+        Ok(Perceiver {
+            rig: rig.clone(),
+            rectifier,
+            stereo,
+            segmenter,
+            classifier,
+            mask_source,
+            gray_raw: (Gray::new(w, h), Gray::new(w, h)),
+            gray: (Gray::new(w, h), Gray::new(w, h)),
+            seg_mask: Gray::new(w, h),
+            mask: Gray::new(w, h),
+            probs: None,
+            stereo_view: None,
+            matched_fraction: 0.0,
+            timings: StageTimings::default(),
+            errors: heapless::Vec::new(),
+        })
+    }
+
+    pub fn rig(&self) -> &Rig {
+        &self.rig
+    }
+    pub fn mask_source(&self) -> MaskSource {
+        self.mask_source
+    }
+    pub fn has_classifier(&self) -> bool {
+        self.classifier.is_some()
+    }
+    pub fn has_segmenter(&self) -> bool {
+        self.segmenter.is_some()
+    }
+
+    /// Perceives one pair. Stage failures are recorded in [`Perceiver::errors`] and leave the
+    /// corresponding part of the perception empty; only a frame of the wrong size is an error.
+    pub fn perceive(&mut self, frame: &StereoFrame) -> Result<Perception, PerceiveError> {
+        let (w, h) = (self.rig.width as usize, self.rig.height as usize);
+        for img in [&frame.left, &frame.right] {
+            if img.size() != (w, h) {
+                return Err(PerceiveError::FrameSize {
+                    got_w: img.width(),
+                    got_h: img.height(),
+                    want_w: w,
+                    want_h: h,
+                });
+            }
+        }
+        self.errors.clear();
+        self.timings = StageTimings::default();
+        self.probs = None;
+        self.stereo_view = None;
+
+        // Rectify.
+        let t = std::time::Instant::now();
+        if let Some(r) = &self.rectifier {
+            rgb_to_gray(&frame.left, &mut self.gray_raw.0);
+            rgb_to_gray(&frame.right, &mut self.gray_raw.1);
+            if let Err(e) = r.rectify(
+                &self.gray_raw.0,
+                &self.gray_raw.1,
+                &mut self.gray.0,
+                &mut self.gray.1,
+            ) {
+                self.note(PerceiveError::Rectify(e.to_string()));
+            }
+        } else {
+            rgb_to_gray(&frame.left, &mut self.gray.0);
+            rgb_to_gray(&frame.right, &mut self.gray.1);
+        }
+        self.timings.rectify = since(t);
+
+        // Stereo.
+        let t = std::time::Instant::now();
+        let mut stereo_ok = false;
+        match self.stereo.process(&self.gray.0, &self.gray.1) {
+            Ok(out) => {
+                self.matched_fraction = out.matched_fraction;
+                if out.usable() {
+                    self.stereo_view = Some(StereoView {
+                        free: out.free_space,
+                        nearest_m: out.nearest_obstacle_m,
+                    });
+                    stereo_ok = true;
+                }
+            }
+            Err(e) => self.note(PerceiveError::Stereo(e.to_string())),
+        }
+        self.timings.stereo = since(t);
+
+        // Floor mask for the classifier.
+        let t = std::time::Instant::now();
+        let mut seg_ok = false;
+        if matches!(self.mask_source, MaskSource::Segmenter | MaskSource::Fused) {
+            if let Some(seg) = self.segmenter.as_mut() {
+                // The segmenter sees the left image as captured (colour, unrectified): the
+                // rectification of a well-built mount moves pixels by a few at most, which the
+                // 101x101 classifier input does not resolve.
+                match seg.segment(&frame.left, &mut self.seg_mask) {
+                    Ok(()) => seg_ok = true,
+                    Err(e) => self.note(PerceiveError::Segment(e)),
+                }
+            } else {
+                self.note(PerceiveError::Segment("no segmenter loaded".into()));
+            }
+        }
+        self.timings.segment = since(t);
+        let stereo_mask = self.stereo.floor_mask();
+        let have_mask = match self.mask_source {
+            MaskSource::Segmenter => {
+                if seg_ok {
+                    self.mask.copy_from(&self.seg_mask);
+                }
+                seg_ok
+            }
+            MaskSource::Stereo => {
+                if stereo_ok {
+                    self.mask.copy_from(stereo_mask);
+                }
+                stereo_ok
+            }
+            MaskSource::Fused => match (seg_ok, stereo_ok) {
+                (true, true) => {
+                    // Floor only where the segmenter sees floor and stereo does not see
+                    // something standing on it (stereo says "not floor" with a match).
+                    for ((m, &s), &st) in self
+                        .mask
+                        .data_mut()
+                        .iter_mut()
+                        .zip(self.seg_mask.data())
+                        .zip(stereo_mask.data())
+                    {
+                        *m = if s > 127 && st > 127 { 255 } else { 0 };
+                    }
+                    true
+                }
+                (true, false) => {
+                    self.mask.copy_from(&self.seg_mask);
+                    true
+                }
+                (false, true) => {
+                    self.mask.copy_from(stereo_mask);
+                    true
+                }
+                (false, false) => false,
+            },
+        };
+
+        // Classify.
+        let t = std::time::Instant::now();
+        if have_mask {
+            if let Some(c) = self.classifier.as_mut() {
+                match c.classify(&self.mask) {
+                    Ok(p) if p.iter().all(|v| v.is_finite()) => self.probs = Some(p),
+                    Ok(_) => self.note(PerceiveError::Classify("non-finite output".into())),
+                    Err(e) => self.note(PerceiveError::Classify(e.to_string())),
+                }
+            }
+        } else {
+            self.mask.fill(0);
+        }
+        self.timings.classify = since(t);
+
+        Ok(Perception {
+            probs: self.probs,
+            stereo: self.stereo_view,
+        })
+    }
+
+    fn note(&mut self, e: PerceiveError) {
+        let _ = self.errors.push(e);
+    }
+
+    /// Stage failures of the last frame.
+    pub fn errors(&self) -> &[PerceiveError] {
+        &self.errors
+    }
+    /// Stage timings of the last frame.
+    pub fn timings(&self) -> StageTimings {
+        self.timings
+    }
+    /// The classifier's input mask of the last frame (255 floor).
+    pub fn mask(&self) -> &Gray {
+        &self.mask
+    }
+    /// The stereo floor mask of the last frame.
+    pub fn stereo_mask(&self) -> &Gray {
+        self.stereo.floor_mask()
+    }
+    /// The hole-filled disparity of the last frame.
+    pub fn disparity(&self) -> &FloatMap {
+        self.stereo.disparity()
+    }
+    /// The rectified left grey image of the last frame.
+    pub fn left_gray(&self) -> &Gray {
+        &self.gray.0
+    }
+    /// Classifier probabilities of the last frame.
+    pub fn probs(&self) -> Option<Probabilities> {
+        self.probs
+    }
+    /// Stereo summary of the last frame (when usable).
+    pub fn stereo_view(&self) -> Option<StereoView> {
+        self.stereo_view
+    }
+    /// Share of pixels stereo matched in the last frame.
+    pub fn matched_fraction(&self) -> f32 {
+        self.matched_fraction
+    }
+}
