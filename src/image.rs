@@ -178,10 +178,7 @@ impl Rgb {
                 got: bytes.len(),
             });
         }
-        let data = bytes
-            .chunks_exact(3)
-            .map(|c| [c[0], c[1], c[2]])
-            .collect();
+        let data = bytes.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
         Ok(Image {
             width,
             height,

@@ -7,7 +7,7 @@
 //! `x_right = x_left - d`.
 
 use crate::image::{FloatMap, Gray, Image, MAX_SIDE, Rgb};
-use std::io::{BufRead, BufReader, Read, Write};
+use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
 use thiserror::Error;
 
@@ -264,9 +264,11 @@ mod tests {
     #[test]
     fn pfm_rejects_garbage() {
         assert!(parse_pfm(&b"P6\n1 1\n255\n"[..]).is_err());
-        assert!(parse_pfm(&b"Pf\n2 2\n-1.0\n\0\0\0\0"[..])
-            .unwrap_err()
-            .contains("truncated"));
+        assert!(
+            parse_pfm(&b"Pf\n2 2\n-1.0\n\0\0\0\0"[..])
+                .unwrap_err()
+                .contains("truncated")
+        );
         assert!(parse_pfm(&b"Pf\n0 2\n-1.0\n"[..]).is_err());
         assert!(parse_pfm(&b"Pf\n99999999 2\n-1.0\n"[..]).is_err());
         assert!(parse_pfm(&b""[..]).is_err());

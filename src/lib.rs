@@ -41,6 +41,7 @@
 //! Shared vocabulary: [`image`] (pixel buffers), [`rig`] (camera geometry and frames), [`nav`]
 //! (headings, free distance, labels), [`clock`] (time as an input).
 
+pub mod calib;
 pub mod clock;
 pub mod image;
 pub mod imageio;

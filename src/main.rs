@@ -14,16 +14,14 @@ struct Cli {
 }
 
 #[derive(Subcommand)]
-enum Command {
-}
+enum Command {}
 
 fn main() -> std::process::ExitCode {
     env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("info"))
         .format_timestamp_millis()
         .init();
     let cli = Cli::parse();
-    let result: anyhow::Result<std::process::ExitCode> = match cli.command {
-    };
+    let result: anyhow::Result<std::process::ExitCode> = match cli.command {};
     match result {
         Ok(code) => code,
         Err(e) => {

@@ -84,7 +84,9 @@ impl FromStr for Label {
         Label::ALL
             .into_iter()
             .find(|l| l.name().eq_ignore_ascii_case(s))
-            .ok_or_else(|| format!("unknown label {s:?} (expected Left, Straight, Right or Blocked)"))
+            .ok_or_else(|| {
+                format!("unknown label {s:?} (expected Left, Straight, Right or Blocked)")
+            })
     }
 }
 
@@ -177,27 +179,45 @@ mod tests {
 
     #[test]
     fn straight_when_ahead_is_clear() {
-        assert_eq!(label_from_free(&[0.1, 0.1, 0.1, 1.5, 2.0, 2.0, 2.0]), Label::Straight);
+        assert_eq!(
+            label_from_free(&[0.1, 0.1, 0.1, 1.5, 2.0, 2.0, 2.0]),
+            Label::Straight
+        );
     }
 
     #[test]
     fn blocked_when_everything_is_near() {
         assert_eq!(label_from_free(&[0.49; 7]), Label::Blocked);
-        assert_ne!(label_from_free(&[0.49, 0.49, 0.49, 0.49, 0.5, 0.49, 0.49]), Label::Blocked);
+        assert_ne!(
+            label_from_free(&[0.49, 0.49, 0.49, 0.49, 0.5, 0.49, 0.49]),
+            Label::Blocked
+        );
     }
 
     #[test]
     fn turns_to_the_freest_heading() {
-        assert_eq!(label_from_free(&[2.0, 0.3, 0.3, 1.0, 0.3, 0.3, 1.9]), Label::Right);
-        assert_eq!(label_from_free(&[1.0, 0.3, 0.3, 1.0, 1.2, 0.3, 0.3]), Label::Left);
+        assert_eq!(
+            label_from_free(&[2.0, 0.3, 0.3, 1.0, 0.3, 0.3, 1.9]),
+            Label::Right
+        );
+        assert_eq!(
+            label_from_free(&[1.0, 0.3, 0.3, 1.0, 1.2, 0.3, 0.3]),
+            Label::Left
+        );
     }
 
     #[test]
     fn ties_prefer_small_turns_then_left() {
         // -10 and +10 tie: left wins.
-        assert_eq!(best_turn(&[1.0, 1.0, 1.2, 0.2, 1.2, 1.0, 1.0]), (10, Label::Left));
+        assert_eq!(
+            best_turn(&[1.0, 1.0, 1.2, 0.2, 1.2, 1.0, 1.0]),
+            (10, Label::Left)
+        );
         // -10 beats +30 on a tie (smaller |theta|).
-        assert_eq!(best_turn(&[0.0, 0.0, 1.2, 0.2, 0.0, 0.0, 1.2]), (-10, Label::Right));
+        assert_eq!(
+            best_turn(&[0.0, 0.0, 1.2, 0.2, 0.0, 0.0, 1.2]),
+            (-10, Label::Right)
+        );
     }
 
     #[test]
@@ -206,7 +226,10 @@ mod tests {
         assert!(MoveCmd::new(15, 500).is_err());
         assert!(MoveCmd::new(0, 1001).is_err());
         assert!(MoveCmd::new(-300, 0).is_err());
-        let d = MoveCmd::new(30, 350).unwrap().pepper_duration().as_secs_f64();
+        let d = MoveCmd::new(30, 350)
+            .unwrap()
+            .pepper_duration()
+            .as_secs_f64();
         assert!((d - (30f64.to_radians() + 1.0)).abs() < 1e-9);
     }
 

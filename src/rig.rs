@@ -100,7 +100,9 @@ impl Rig {
 
     /// Horizontal field of view in degrees.
     pub fn hfov_deg(&self) -> f64 {
-        2.0 * ((self.width as f64 / 2.0) / self.intrinsics.fx).atan().to_degrees()
+        2.0 * ((self.width as f64 / 2.0) / self.intrinsics.fx)
+            .atan()
+            .to_degrees()
     }
 
     /// `fx * B`: disparity (px) times depth (m).
@@ -187,7 +189,11 @@ mod tests {
         let r = Rig::default();
         assert_eq!((r.width, r.height), (320, 240));
         assert!((r.hfov_deg() - 61.0).abs() < 1e-9);
-        assert!((r.intrinsics.fx - 271.63).abs() < 0.01, "{}", r.intrinsics.fx);
+        assert!(
+            (r.intrinsics.fx - 271.63).abs() < 0.01,
+            "{}",
+            r.intrinsics.fx
+        );
     }
 
     #[test]
