@@ -48,3 +48,4 @@ pub mod imageio;
 pub mod nav;
 pub mod rig;
 pub mod source;
+pub mod stereo;

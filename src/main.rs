@@ -14,14 +14,19 @@ struct Cli {
 }
 
 #[derive(Subcommand)]
-enum Command {}
+enum Command {
+    /// Disparity of a stereo pair (SGM or SAD), written as Middlebury PFM.
+    Disparity(cli::disparity::Args),
+}
 
 fn main() -> std::process::ExitCode {
     env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("info"))
         .format_timestamp_millis()
         .init();
     let cli = Cli::parse();
-    let result: anyhow::Result<std::process::ExitCode> = match cli.command {};
+    let result: anyhow::Result<std::process::ExitCode> = match cli.command {
+        Command::Disparity(args) => cli::disparity::run(args),
+    };
     match result {
         Ok(code) => code,
         Err(e) => {

@@ -1,1 +1,2 @@
 //! Subcommands of the `navcam` binary, one module each.
+pub mod disparity;

@@ -1,0 +1,123 @@
+//! `navcam disparity`: disparity of one stereo pair, written as Middlebury PFM (and optionally
+//! as a colour PNG), with the matcher's timing over repeated runs printed as one JSON line.
+
+use anyhow::{Context, bail};
+use navcam::calib::{Rectifier, RectifyOptions, StereoCalibration};
+use navcam::clock::{Clock, MonotonicClock};
+use navcam::image::{FloatMap, Gray, Rgb};
+use navcam::imageio::{read_gray, write_pfm, write_rgb};
+use navcam::stereo::colormap::{ColorMap, render_disparity};
+use navcam::stereo::sgm::Paths;
+use navcam::stereo::{MatcherConfig, Method, StereoMatcher};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Left image (PNG or JPEG; colour is converted to grey).
+    #[arg(long)]
+    left: PathBuf,
+    /// Right image.
+    #[arg(long)]
+    right: PathBuf,
+    /// OpenCV calibration YAML: rectify the pair first (otherwise it must be rectified).
+    #[arg(long)]
+    calib: Option<PathBuf>,
+    /// Matcher: sgm (semi-global, default) or sad (the thesis's block matcher).
+    #[arg(long, default_value = "sgm")]
+    method: Method,
+    /// Number of disparities searched (0..N; SGM rounds up to a multiple of 16).
+    #[arg(long, default_value_t = 64)]
+    max_disp: usize,
+    /// Output disparity map (Middlebury PFM; inf = no disparity).
+    #[arg(long)]
+    out: PathBuf,
+    /// Colour map for --png: jet, gray, hsv or bone.
+    #[arg(long, default_value = "jet")]
+    color: ColorMap,
+    /// Also write the disparity as a colour PNG.
+    #[arg(long)]
+    png: Option<PathBuf>,
+    /// Run the matcher K times and report the median time.
+    #[arg(long, default_value_t = 1)]
+    repeat: usize,
+    /// Worker threads for the matcher.
+    #[arg(long, default_value_t = 1)]
+    threads: usize,
+    /// SGM aggregation paths: 5 (one pass) or 8 (two passes).
+    #[arg(long, default_value_t = 5)]
+    paths: u8,
+    /// Leave invalid pixels as inf instead of filling holes.
+    #[arg(long)]
+    no_fill: bool,
+}
+
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    let mut left = read_gray(&args.left).context("reading the left image")?;
+    let mut right = read_gray(&args.right).context("reading the right image")?;
+    if left.size() != right.size() {
+        bail!(
+            "left image is {}x{} but right image is {}x{}",
+            left.width(),
+            left.height(),
+            right.width(),
+            right.height()
+        );
+    }
+    if let Some(path) = &args.calib {
+        let calib = StereoCalibration::load(path).context("loading the calibration")?;
+        let rect = Rectifier::new(&calib, left.size(), RectifyOptions::default())
+            .context("building the rectification")?;
+        let (mut rl, mut rr) = (Gray::default(), Gray::default());
+        rect.rectify(&left, &right, &mut rl, &mut rr)?;
+        (left, right) = (rl, rr);
+    }
+    if args.repeat == 0 {
+        bail!("--repeat must be at least 1");
+    }
+    let mut config = MatcherConfig::new(args.method, args.max_disp, args.threads);
+    config.sgm.paths = match args.paths {
+        5 => Paths::Five,
+        8 => Paths::Eight,
+        n => bail!("--paths must be 5 or 8, not {n}"),
+    };
+    if args.no_fill {
+        config.fill = false;
+    }
+    let (w, h) = left.size();
+    let mut matcher = StereoMatcher::new(w, h, config).context("building the matcher")?;
+    let mut disp = FloatMap::new(w, h);
+    let clock = MonotonicClock::new();
+    let mut times = Vec::with_capacity(args.repeat);
+    for _ in 0..args.repeat {
+        let t0 = clock.now_us();
+        matcher.compute(&left, &right, &mut disp)?;
+        times.push((clock.now_us() - t0) as f64 / 1000.0);
+    }
+    times.sort_by(f64::total_cmp);
+    write_pfm(&args.out, &disp)?;
+    if let Some(png) = &args.png {
+        let mut rgb = Rgb::default();
+        render_disparity(&disp, matcher.num_disp() as f32, args.color, &mut rgb);
+        write_rgb(png, &rgb)?;
+    }
+    let valid = disp.data().iter().filter(|v| v.is_finite()).count();
+    let n = (w * h) as f64;
+    let report = serde_json::json!({
+        "method": match args.method { Method::Sgm => "sgm", Method::Sad => "sad" },
+        "width": w,
+        "height": h,
+        "num_disp": matcher.num_disp(),
+        "threads": matcher.config().sgm.threads,
+        "backend": matcher.backend().map(|b| b.name()),
+        "repeat": args.repeat,
+        "median_ms": times[times.len() / 2],
+        "min_ms": times[0],
+        "matched_fraction": matcher.matched_pixels() as f64 / n,
+        "density": valid as f64 / n,
+        "out": args.out.display().to_string(),
+        "png": args.png.as_ref().map(|p| p.display().to_string()),
+    });
+    println!("{report}");
+    Ok(ExitCode::SUCCESS)
+}

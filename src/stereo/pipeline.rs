@@ -1,0 +1,139 @@
+//! [`StereoPipeline`]: the stereo stage as the agent uses it. Built once for a rig and a
+//! disparity range, it takes a rectified grey pair per frame and fills, in buffers it owns:
+//! the disparity map, the fitted floor plane, the stereo floor mask, the free distance per
+//! heading ([`FreeSpace`]) and the nearest obstacle in the robot's path.
+//!
+//! ```no_run
+//! use navcam::rig::Rig;
+//! use navcam::stereo::pipeline::{PipelineConfig, StereoPipeline};
+//! # let (left, right) = (navcam::image::Gray::new(320, 240), navcam::image::Gray::new(320, 240));
+//! let rig = Rig::default(); // or Rectifier::rig(height, pitch) from a calibration
+//! let mut stereo = StereoPipeline::new(&rig, PipelineConfig::default()).unwrap();
+//! // per frame (left/right already rectified, grey):
+//! let out = stereo.process(&left, &right).unwrap();
+//! let f = out.free_space;            // [f32; 7] in nav::HEADINGS_DEG order, metres, <= 2.0
+//! let stop = out.nearest_obstacle_m.is_some_and(|d| d < 0.5);
+//! ```
+//!
+//! The disparity used for the floor and free space is the hole-filled one (so textureless
+//! surfaces get the disparity of their edges); the floor plane is fitted only to pixels that
+//! were really matched.
+
+use super::floor::{FloorFit, FloorFitter, FloorParams};
+use super::freespace::{FreeSpaceEstimator, FreeSpaceParams};
+use super::{MatcherConfig, Method, StereoError, StereoMatcher};
+use crate::image::{FloatMap, Gray};
+use crate::nav::FreeSpace;
+use crate::rig::Rig;
+
+/// Configuration of the whole stereo stage.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PipelineConfig {
+    pub matcher: MatcherConfig,
+    pub floor: FloorParams,
+    pub free: FreeSpaceParams,
+}
+
+impl Default for PipelineConfig {
+    /// SGM with 64 disparities (depth from 0.21 m on the default rig), one thread.
+    fn default() -> Self {
+        PipelineConfig {
+            matcher: MatcherConfig::new(Method::Sgm, 64, 1),
+            floor: FloorParams::default(),
+            free: FreeSpaceParams::default(),
+        }
+    }
+}
+
+/// What one frame gave (borrowed from the pipeline's buffers).
+#[derive(Debug)]
+pub struct StereoOutput<'a> {
+    /// Disparity of the left image (px, `x_right = x_left - d`), hole-filled; `inf` = none.
+    pub disparity: &'a FloatMap,
+    /// 255 = floor, 0 = other (from disparity and the fitted plane).
+    pub floor_mask: &'a Gray,
+    /// The floor plane and the mount geometry it implies.
+    pub floor: FloorFit,
+    /// Free distance per heading (m), in [`crate::nav::HEADINGS_DEG`] order.
+    pub free_space: FreeSpace,
+    /// Nearest obstacle in the robot's path (`theta = 0` corridor), if one is seen.
+    pub nearest_obstacle_m: Option<f32>,
+    /// Share of pixels matched before hole filling.
+    pub matched_fraction: f32,
+}
+
+/// The stereo stage: matcher, floor fit and free space, with all buffers allocated once.
+pub struct StereoPipeline {
+    rig: Rig,
+    matcher: StereoMatcher,
+    fitter: FloorFitter,
+    free: FreeSpaceEstimator,
+    disparity: FloatMap,
+    mask: Gray,
+    fit: FloorFit,
+    free_space: FreeSpace,
+    nearest: Option<f32>,
+}
+
+impl StereoPipeline {
+    /// A pipeline for rectified pairs of `rig`'s size.
+    pub fn new(rig: &Rig, config: PipelineConfig) -> Result<Self, StereoError> {
+        let (w, h) = (rig.width as usize, rig.height as usize);
+        if !(rig.baseline_m > 0.0 && rig.intrinsics.fx > 0.0 && rig.height_m > 0.0) {
+            return Err(StereoError::BadParam(format!(
+                "rig needs a positive baseline, focal length and height: {rig:?}"
+            )));
+        }
+        Ok(StereoPipeline {
+            matcher: StereoMatcher::new(w, h, config.matcher)?,
+            fitter: FloorFitter::new(rig, config.floor),
+            free: FreeSpaceEstimator::new(rig, config.free),
+            disparity: FloatMap::new(w, h),
+            mask: Gray::new(w, h),
+            fit: FloorFit::nominal(rig),
+            free_space: [0.0; 7],
+            nearest: None,
+            rig: rig.clone(),
+        })
+    }
+
+    pub fn rig(&self) -> &Rig {
+        &self.rig
+    }
+
+    /// Distance (m) from which the camera sees the floor ahead; nearer floor is the blind zone.
+    pub fn visible_from_m(&self) -> f64 {
+        self.free.visible_from_m()
+    }
+
+    /// Processes one rectified grey pair.
+    pub fn process(&mut self, left: &Gray, right: &Gray) -> Result<StereoOutput<'_>, StereoError> {
+        self.matcher.compute(left, right, &mut self.disparity)?;
+        self.fit = self.fitter.fit(&self.disparity, self.matcher.kinds());
+        self.fitter.mask(&self.fit, &self.disparity, &mut self.mask);
+        (self.free_space, self.nearest) = self.free.compute(&self.disparity, &self.fit);
+        let n = (self.rig.width * self.rig.height) as f32;
+        Ok(StereoOutput {
+            disparity: &self.disparity,
+            floor_mask: &self.mask,
+            floor: self.fit,
+            free_space: self.free_space,
+            nearest_obstacle_m: self.nearest,
+            matched_fraction: self.matcher.matched_pixels() as f32 / n,
+        })
+    }
+
+    /// Depth (m along the optical axis) of the last disparity map into `out` (`inf` = none).
+    pub fn depth(&self, out: &mut FloatMap) {
+        depth_map(&self.disparity, &self.rig, out);
+    }
+}
+
+/// Depth `Z = f * B / d` of every pixel of `disp` into `out` (`inf` where there is no
+/// positive disparity).
+pub fn depth_map(disp: &FloatMap, rig: &Rig, out: &mut FloatMap) {
+    out.reshape(disp.width(), disp.height());
+    for (o, &d) in out.data_mut().iter_mut().zip(disp.data()) {
+        *o = rig.depth_from_disparity(d).unwrap_or(f32::INFINITY);
+    }
+}

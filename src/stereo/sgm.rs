@@ -1,0 +1,765 @@
+//! Semi-global matching (Hirschmüller 2008) on census costs.
+//!
+//! Per row: census Hamming costs `C(x, d)` for all disparities, then path costs
+//! `L_r(p, d) = C(p, d) + min(L_r(p-r, d), L_r(p-r, d±1) + P1, min_k L_r(p-r, k) + P2) - min_k L_r(p-r, k)`
+//! along 5 or 8 directions, summed into `S(p, d)`; winner-takes-all with a uniqueness test,
+//! parabolic sub-pixel refinement and a left-right consistency check against the right view's
+//! winners computed from the same sums (`argmin_d S(x_r + d, d)`, Hirschmüller's shortcut).
+//!
+//! - **5 paths** (default, one pass, no cost volume): left-to-right, right-to-left, and the three
+//!   from the row above (top-left, top, top-right). Memory is a few rows.
+//! - **8 paths**: a second, bottom-up pass adds bottom-left, bottom and bottom-right; pass one's
+//!   sums are kept in a `u16` volume (`rows x width x disparities`).
+//!
+//! Layout: disparities are contiguous per pixel (`x * D + d`), `D` a multiple of 16, so every
+//! inner loop is a run of `u16` vector operations ([`super::simd::Lanes`]); the right census row
+//! is stored reversed so that `census_r[x - d]` for consecutive `d` is a contiguous load.
+//!
+//! Threads: rows are split into bands processed in parallel (std scoped threads). A band also
+//! runs `BAND_MARGIN` rows above (and, for 8 paths, below) its own, so the vertical paths enter it
+//! warmed up; results near band seams can differ slightly from a single-thread run. Every buffer
+//! is allocated in [`SgmMatcher::new`]; per frame nothing is allocated (except the OS threads).
+
+use super::census::{Census, CensusWindow};
+use super::simd::{Backend, Lanes, Scalar};
+use super::{INVALID, StereoError};
+use crate::image::{FloatMap, Gray};
+
+/// Rows each band computes beyond its own at a seam (threads > 1).
+pub const BAND_MARGIN: usize = 24;
+/// Offset of `d = 0` inside a pixel's path-cost vector (room for the `d - 1` sentinel).
+const PAD: usize = 16;
+/// Value of the sentinels at `d = -1` and `d = D`.
+const BIG: u16 = 0x3fff;
+
+/// Aggregation directions.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Paths {
+    /// Left, right, top-left, top, top-right: one pass, no cost volume.
+    Five,
+    /// All eight: two passes and a cost volume.
+    Eight,
+}
+
+/// Parameters of the semi-global matcher.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SgmParams {
+    /// Number of disparities searched, `0..num_disp`; rounded up to a multiple of 16.
+    pub num_disp: usize,
+    /// Census window.
+    pub census: CensusWindow,
+    /// Penalty for a disparity change of one pixel between neighbours.
+    pub p1: u16,
+    /// Penalty for larger disparity changes.
+    pub p2: u16,
+    /// Aggregation directions.
+    pub paths: Paths,
+    /// Uniqueness margin in percent: the best cost must beat every other disparity (beyond
+    /// +-1) by this much, else the pixel is invalid. 0 disables.
+    pub uniqueness: u32,
+    /// Left-right check tolerance in pixels; `None` disables the check.
+    pub lr_max_diff: Option<u16>,
+    /// Parabolic sub-pixel refinement.
+    pub subpixel: bool,
+    /// Worker threads (1 = single thread; rows are split into this many bands).
+    pub threads: usize,
+    /// Vector backend; `None` = the fastest this CPU has.
+    pub backend: Option<Backend>,
+}
+
+impl Default for SgmParams {
+    fn default() -> Self {
+        SgmParams {
+            num_disp: 64,
+            census: CensusWindow::W9X7,
+            p1: 8,
+            p2: 90,
+            paths: Paths::Five,
+            uniqueness: 5,
+            lr_max_diff: Some(1),
+            subpixel: true,
+            threads: 1,
+            backend: None,
+        }
+    }
+}
+
+/// Why a pixel has no disparity (for hole filling).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[repr(u8)]
+pub enum Invalid {
+    /// Has a disparity.
+    Valid = 0,
+    /// Failed the left-right check: most likely occluded in the right view (background).
+    Occluded = 1,
+    /// Ambiguous (uniqueness), outside the search range, or removed as a speckle.
+    Mismatch = 2,
+}
+
+/// Winner-takes-all result of one pixel.
+#[derive(Clone, Copy, Debug, Default)]
+struct Wta {
+    best: u16,
+    min: u16,
+    second: u16,
+    minus: u16,
+    plus: u16,
+}
+
+/// Per-band scratch buffers.
+struct Band {
+    /// Rows computed (with margins) and rows output.
+    rows: std::ops::Range<usize>,
+    core: std::ops::Range<usize>,
+    cost: Vec<u16>,
+    sum: Vec<u16>,
+    volume: Vec<u16>,
+    rr: Vec<u64>,
+    /// Path costs of the previous and current row for the three vertical directions.
+    prev: [Vec<u16>; 3],
+    cur: [Vec<u16>; 3],
+    minprev: [Vec<u16>; 3],
+    mincur: [Vec<u16>; 3],
+    /// Horizontal path costs of the previous and current pixel.
+    h: [Vec<u16>; 2],
+    wta: Vec<Wta>,
+    disp_r: Vec<i32>,
+    right_min: Vec<u16>,
+}
+
+/// The semi-global matcher, with every buffer allocated for one image size.
+pub struct SgmMatcher {
+    params: SgmParams,
+    width: usize,
+    height: usize,
+    d: usize,
+    backend: Backend,
+    census: Vec<Census>,
+    census_l: Vec<u64>,
+    census_r: Vec<u64>,
+    bands: Vec<Band>,
+    kind: Vec<u8>,
+}
+
+impl SgmMatcher {
+    /// A matcher for `width x height` images.
+    pub fn new(width: usize, height: usize, params: SgmParams) -> Result<Self, StereoError> {
+        if width < 2
+            || height < 2
+            || width > crate::image::MAX_SIDE
+            || height > crate::image::MAX_SIDE
+        {
+            return Err(StereoError::BadSize { width, height });
+        }
+        if params.num_disp == 0 || params.num_disp > 1024 {
+            return Err(StereoError::BadParam(format!(
+                "num_disp {} (1..=1024)",
+                params.num_disp
+            )));
+        }
+        if !params.census.is_valid() {
+            return Err(StereoError::BadParam(format!(
+                "census window {}x{} (odd sides, at most 64 bits)",
+                params.census.width, params.census.height
+            )));
+        }
+        let d = params.num_disp.div_ceil(16) * 16;
+        // Path costs are bounded by max cost + P2; eight of them must stay below 0x8000.
+        let bound = (params.census.bits() as u32 + params.p2 as u32) * 8;
+        if bound >= 0x7fff || params.p1 == 0 || params.p1 >= params.p2 || params.p2 > 1000 {
+            return Err(StereoError::BadParam(format!(
+                "P1 {} / P2 {} (need 0 < P1 < P2 <= 1000)",
+                params.p1, params.p2
+            )));
+        }
+        let threads = params.threads.clamp(1, 64).min(height.div_ceil(8));
+        let backend = match params.backend {
+            Some(b) if !b.is_available() => {
+                return Err(StereoError::BadParam(format!(
+                    "backend {} is not available on this CPU",
+                    b.name()
+                )));
+            }
+            Some(b) => b,
+            None => Backend::best(),
+        };
+        let ds = d + 2 * PAD;
+        let mut bands = Vec::with_capacity(threads);
+        for t in 0..threads {
+            let core = (height * t / threads)..(height * (t + 1) / threads);
+            let top = if t == 0 {
+                0
+            } else {
+                core.start.saturating_sub(BAND_MARGIN)
+            };
+            let bottom = if t + 1 == threads || params.paths == Paths::Five {
+                core.end
+            } else {
+                (core.end + BAND_MARGIN).min(height)
+            };
+            let rows = top..bottom;
+            let n = rows.len();
+            let path_vec = || {
+                let mut v = vec![0u16; (width + 2) * ds];
+                set_sentinels(&mut v, width, d, ds);
+                v
+            };
+            let hvec = || {
+                let mut v = vec![0u16; ds];
+                v[PAD - 1] = BIG;
+                v[PAD + d] = BIG;
+                v
+            };
+            bands.push(Band {
+                rows,
+                core,
+                cost: vec![0; width * d],
+                sum: vec![0; width * d],
+                volume: if params.paths == Paths::Eight {
+                    vec![0; n * width * d]
+                } else {
+                    Vec::new()
+                },
+                rr: vec![0; width + d + 16],
+                prev: [path_vec(), path_vec(), path_vec()],
+                cur: [path_vec(), path_vec(), path_vec()],
+                minprev: [vec![0; width + 2], vec![0; width + 2], vec![0; width + 2]],
+                mincur: [vec![0; width + 2], vec![0; width + 2], vec![0; width + 2]],
+                h: [hvec(), hvec()],
+                wta: vec![Wta::default(); width],
+                disp_r: vec![0; width],
+                right_min: vec![0; width + d + 16],
+            });
+        }
+        Ok(SgmMatcher {
+            census: (0..threads)
+                .map(|_| Census::new(params.census, width))
+                .collect(),
+            params: SgmParams { threads, ..params },
+            width,
+            height,
+            d,
+            backend,
+            census_l: vec![0; width * height],
+            census_r: vec![0; width * height],
+            bands,
+            kind: vec![0; width * height],
+        })
+    }
+
+    /// The parameters in use (`threads` clamped to what the image allows).
+    pub fn params(&self) -> &SgmParams {
+        &self.params
+    }
+
+    /// Disparities searched (`num_disp` rounded up to a multiple of 16).
+    pub fn num_disp(&self) -> usize {
+        self.d
+    }
+
+    /// The vector backend in use.
+    pub fn backend(&self) -> Backend {
+        self.backend
+    }
+
+    /// Why each pixel of the last result is invalid ([`Invalid`] as `u8`, row-major).
+    pub fn invalid_kinds(&self) -> &[u8] {
+        &self.kind
+    }
+
+    /// Matches a rectified pair into `out` (reshaped to the image size): disparity in pixels
+    /// (`x_right = x_left - d`), [`INVALID`] where there is none.
+    pub fn compute(
+        &mut self,
+        left: &Gray,
+        right: &Gray,
+        out: &mut FloatMap,
+    ) -> Result<(), StereoError> {
+        for (what, img) in [("left", left), ("right", right)] {
+            if img.size() != (self.width, self.height) {
+                return Err(StereoError::SizeMismatch {
+                    what,
+                    got: img.size(),
+                    want: (self.width, self.height),
+                });
+            }
+        }
+        out.reshape(self.width, self.height);
+        let (w, h) = (self.width, self.height);
+        let threads = self.bands.len();
+
+        // Census of both images, in parallel row chunks.
+        {
+            let chunk_rows = h.div_ceil(threads);
+            let census = &mut self.census;
+            let cl = self.census_l.chunks_mut(chunk_rows * w);
+            let cr = self.census_r.chunks_mut(chunk_rows * w);
+            std::thread::scope(|s| {
+                for (i, ((c, ol), or)) in census.iter_mut().zip(cl).zip(cr).enumerate() {
+                    let r0 = i * chunk_rows;
+                    let rows = r0..(r0 + chunk_rows).min(h);
+                    let job = move || {
+                        c.transform(left, rows.clone(), ol);
+                        c.transform(right, rows, or);
+                    };
+                    if threads == 1 {
+                        job();
+                    } else {
+                        s.spawn(job);
+                    }
+                }
+            });
+        }
+
+        // Matching, one band per thread; each writes its own rows of `out` and `kind`.
+        let ctx = Ctx {
+            w,
+            d: self.d,
+            params: &self.params,
+            census_l: &self.census_l,
+            census_r: &self.census_r,
+        };
+        let backend = self.backend;
+        let mut out_rows: &mut [f32] = out.data_mut();
+        let mut kind_rows: &mut [u8] = &mut self.kind;
+        std::thread::scope(|s| {
+            for band in self.bands.iter_mut() {
+                let n = band.core.len() * w;
+                let (o, rest) = std::mem::take(&mut out_rows).split_at_mut(n);
+                out_rows = rest;
+                let (k, krest) = std::mem::take(&mut kind_rows).split_at_mut(n);
+                kind_rows = krest;
+                let ctx = &ctx;
+                let mut job = move || run_band(backend, ctx, band, o, k);
+                if threads == 1 {
+                    job();
+                } else {
+                    s.spawn(job);
+                }
+            }
+        });
+        Ok(())
+    }
+}
+
+fn set_sentinels(v: &mut [u16], width: usize, d: usize, ds: usize) {
+    for x in 1..=width {
+        v[x * ds + PAD - 1] = BIG;
+        v[x * ds + PAD + d] = BIG;
+    }
+}
+
+struct Ctx<'a> {
+    w: usize,
+    d: usize,
+    params: &'a SgmParams,
+    census_l: &'a [u64],
+    census_r: &'a [u64],
+}
+
+fn run_band(backend: Backend, ctx: &Ctx, band: &mut Band, out: &mut [f32], kind: &mut [u8]) {
+    match backend {
+        Backend::Scalar => band_generic::<Scalar>(ctx, band, out, kind),
+        #[cfg(target_arch = "x86_64")]
+        Backend::Sse2 => band_generic::<super::simd::Sse2>(ctx, band, out, kind),
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: the backend was checked to be available when the matcher was built.
+        Backend::Avx2 => unsafe { band_avx2(ctx, band, out, kind) },
+        #[cfg(target_arch = "aarch64")]
+        Backend::Neon => band_generic::<super::simd::Neon>(ctx, band, out, kind),
+        #[allow(unreachable_patterns)]
+        _ => band_generic::<Scalar>(ctx, band, out, kind),
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn band_avx2(ctx: &Ctx, band: &mut Band, out: &mut [f32], kind: &mut [u8]) {
+    band_generic::<super::simd::Avx2>(ctx, band, out, kind)
+}
+
+/// One band: both passes, winner-takes-all and the per-row checks.
+#[inline(always)]
+fn band_generic<V: Lanes>(ctx: &Ctx, band: &mut Band, out: &mut [f32], kind: &mut [u8]) {
+    let (w, d) = (ctx.w, ctx.d);
+    let ds = d + 2 * PAD;
+    let p = ctx.params;
+    let eight = p.paths == Paths::Eight;
+    let rows = band.rows.clone();
+    let core = band.core.clone();
+    let cmax = p.census.bits() as u16;
+
+    reset_paths(band, w, d, ds);
+    for y in rows.clone() {
+        cost_row::<V>(ctx, y, &mut band.rr, &mut band.cost, cmax);
+        let sum: &mut [u16] = if eight {
+            let i = (y - rows.start) * w * d;
+            &mut band.volume[i..i + w * d]
+        } else {
+            &mut band.sum
+        };
+        // SAFETY: every buffer has the sizes `pass_row` indexes (set up in `new`).
+        unsafe {
+            pass_row::<V>(
+                w,
+                d,
+                &band.cost,
+                &band.prev,
+                &mut band.cur,
+                &band.minprev,
+                &mut band.mincur,
+                Some(&mut band.h),
+                p.p1,
+                p.p2,
+                sum,
+                None,
+            );
+        }
+        std::mem::swap(&mut band.prev, &mut band.cur);
+        std::mem::swap(&mut band.minprev, &mut band.mincur);
+        if !eight && core.contains(&y) {
+            let o = (y - core.start) * w;
+            let sc = RowScratch {
+                wta: &mut band.wta,
+                disp_r: &mut band.disp_r,
+                right_min: &mut band.right_min,
+            };
+            finish_row::<V>(
+                ctx,
+                &mut band.sum,
+                sc,
+                &mut out[o..o + w],
+                &mut kind[o..o + w],
+            );
+        }
+    }
+    if !eight {
+        return;
+    }
+    reset_paths(band, w, d, ds);
+    for y in rows.clone().rev() {
+        cost_row::<V>(ctx, y, &mut band.rr, &mut band.cost, cmax);
+        let i = (y - rows.start) * w * d;
+        // SAFETY: as above.
+        unsafe {
+            pass_row::<V>(
+                w,
+                d,
+                &band.cost,
+                &band.prev,
+                &mut band.cur,
+                &band.minprev,
+                &mut band.mincur,
+                None,
+                p.p1,
+                p.p2,
+                &mut band.sum,
+                Some(&band.volume[i..i + w * d]),
+            );
+        }
+        std::mem::swap(&mut band.prev, &mut band.cur);
+        std::mem::swap(&mut band.minprev, &mut band.mincur);
+        if core.contains(&y) {
+            let o = (y - core.start) * w;
+            let sc = RowScratch {
+                wta: &mut band.wta,
+                disp_r: &mut band.disp_r,
+                right_min: &mut band.right_min,
+            };
+            finish_row::<V>(
+                ctx,
+                &mut band.sum,
+                sc,
+                &mut out[o..o + w],
+                &mut kind[o..o + w],
+            );
+        }
+    }
+}
+
+struct RowScratch<'a> {
+    wta: &'a mut [Wta],
+    disp_r: &'a mut [i32],
+    right_min: &'a mut [u16],
+}
+
+fn reset_paths(band: &mut Band, w: usize, d: usize, ds: usize) {
+    for v in band.prev.iter_mut().chain(band.cur.iter_mut()) {
+        v.fill(0);
+        set_sentinels(v, w, d, ds);
+    }
+    for v in band.minprev.iter_mut().chain(band.mincur.iter_mut()) {
+        v.fill(0);
+    }
+}
+
+/// Census Hamming costs of row `y` for every pixel and disparity.
+#[inline(always)]
+fn cost_row<V: Lanes>(ctx: &Ctx, y: usize, rr: &mut [u64], cost: &mut [u16], cmax: u16) {
+    let (w, d) = (ctx.w, ctx.d);
+    let cl = &ctx.census_l[y * w..(y + 1) * w];
+    let cr = &ctx.census_r[y * w..(y + 1) * w];
+    for (k, v) in rr[..w].iter_mut().enumerate() {
+        *v = cr[w - 1 - k];
+    }
+    rr[w..].fill(0);
+    let nk = d / V::LANES;
+    for x in 0..w {
+        let base = w - 1 - x;
+        for k in 0..nk {
+            // SAFETY: base + d + LANES <= w - 1 + d + 16 <= rr.len(); cost has w * d entries.
+            unsafe {
+                V::hamming(cl[x], rr.as_ptr().add(base + k * V::LANES))
+                    .store(cost.as_mut_ptr().add(x * d + k * V::LANES));
+            }
+        }
+        // Disparities beyond the image's left edge get the largest cost.
+        if x + 1 < d {
+            cost[x * d + x + 1..(x + 1) * d].fill(cmax);
+        }
+    }
+}
+
+/// One row of path aggregation: the three directions from the previous row (`prev`, by
+/// predecessor offsets -1, 0, +1 in x) and, when `h` is given, left-to-right and right-to-left.
+/// `sum = init + sum of the path costs` (`init` = 0 when `None`).
+///
+/// # Safety
+/// `cost`, `sum` and `init` hold `w * d` values; `prev`/`cur` hold `(w + 2) * (d + 2 * PAD)`;
+/// `minprev`/`mincur` hold `w + 2`; `h` holds two vectors of `d + 2 * PAD`; `d` is a multiple of
+/// `V::LANES`.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+unsafe fn pass_row<V: Lanes>(
+    w: usize,
+    d: usize,
+    cost: &[u16],
+    prev: &[Vec<u16>; 3],
+    cur: &mut [Vec<u16>; 3],
+    minprev: &[Vec<u16>; 3],
+    mincur: &mut [Vec<u16>; 3],
+    h: Option<&mut [Vec<u16>; 2]>,
+    p1: u16,
+    p2: u16,
+    sum: &mut [u16],
+    init: Option<&[u16]>,
+) {
+    let ds = d + 2 * PAD;
+    let nk = d / V::LANES;
+    let l = V::LANES;
+    let vp1 = V::splat(p1);
+    let vp2 = V::splat(p2);
+    let c = cost.as_ptr();
+    let s = sum.as_mut_ptr();
+    let pp = [prev[0].as_ptr(), prev[1].as_ptr(), prev[2].as_ptr()];
+    let [c0, c1, c2] = cur;
+    let cp = [c0.as_mut_ptr(), c1.as_mut_ptr(), c2.as_mut_ptr()];
+    let has_h = h.is_some();
+    let (mut hp, mut hc) = match h {
+        Some(hh) => {
+            let [a, b] = hh;
+            a[PAD..PAD + d].fill(0);
+            (a.as_mut_ptr(), b.as_mut_ptr())
+        }
+        None => (std::ptr::null_mut(), std::ptr::null_mut()),
+    };
+    let mut hmin_prev = 0u16;
+
+    // One path step: new path costs of a pixel from its predecessor's vector `pb` (pointing at
+    // d = 0 of the chunk) and the predecessor's minimum.
+    #[inline(always)]
+    unsafe fn step<V: Lanes>(cv: V, pb: *const u16, mp: V, mp2: V, vp1: V) -> V {
+        unsafe {
+            let a = V::load(pb);
+            let b = V::load(pb.sub(1)).min(V::load(pb.add(1))).add(vp1);
+            cv.add(a.min(b).min(mp2)).sub(mp)
+        }
+    }
+
+    unsafe {
+        for x in 0..w {
+            let mut mn = [V::splat(0x7fff); 4];
+            let mut mp = [V::splat(0); 3];
+            let mut mp2 = [V::splat(0); 3];
+            for dir in 0..3 {
+                let m = minprev[dir][x + dir]; // predecessor x - 1 + dir, stored at +1
+                mp[dir] = V::splat(m);
+                mp2[dir] = V::splat(m).add(vp2);
+            }
+            let hm = V::splat(hmin_prev);
+            let hm2 = hm.add(vp2);
+            for k in 0..nk {
+                let off = PAD + k * l;
+                let cv = V::load(c.add(x * d + k * l));
+                let mut sv = match init {
+                    Some(i) => V::load(i.as_ptr().add(x * d + k * l)),
+                    None => V::splat(0),
+                };
+                for dir in 0..3 {
+                    let pb = pp[dir].add((x + dir) * ds + off);
+                    let lv = step(cv, pb, mp[dir], mp2[dir], vp1);
+                    lv.store(cp[dir].add((x + 1) * ds + off));
+                    mn[dir] = mn[dir].min(lv);
+                    sv = sv.add(lv);
+                }
+                if has_h {
+                    let lv = step(cv, hp.add(off), hm, hm2, vp1);
+                    lv.store(hc.add(off));
+                    mn[3] = mn[3].min(lv);
+                    sv = sv.add(lv);
+                }
+                sv.store(s.add(x * d + k * l));
+            }
+            for dir in 0..3 {
+                mincur[dir][x + 1] = mn[dir].hmin();
+            }
+            if has_h {
+                hmin_prev = mn[3].hmin();
+                std::mem::swap(&mut hp, &mut hc);
+            }
+        }
+        if !has_h {
+            return;
+        }
+        // Right to left.
+        std::slice::from_raw_parts_mut(hp.add(PAD), d).fill(0);
+        hmin_prev = 0;
+        for x in (0..w).rev() {
+            let hm = V::splat(hmin_prev);
+            let hm2 = hm.add(vp2);
+            let mut mn = V::splat(0x7fff);
+            for k in 0..nk {
+                let off = PAD + k * l;
+                let cv = V::load(c.add(x * d + k * l));
+                let lv = step(cv, hp.add(off), hm, hm2, vp1);
+                lv.store(hc.add(off));
+                mn = mn.min(lv);
+                let sp = s.add(x * d + k * l);
+                V::load(sp).add(lv).store(sp);
+            }
+            hmin_prev = mn.hmin();
+            std::mem::swap(&mut hp, &mut hc);
+        }
+    }
+}
+
+/// Winner-takes-all over `sum` (modified temporarily), then uniqueness, the left-right check
+/// against the right view's winners (`argmin_d S(xr + d, d)`) and sub-pixel refinement.
+#[inline(always)]
+fn finish_row<V: Lanes>(
+    ctx: &Ctx,
+    sum: &mut [u16],
+    sc: RowScratch,
+    out: &mut [f32],
+    kind: &mut [u8],
+) {
+    let (w, d) = (ctx.w, ctx.d);
+    let p = ctx.params;
+    let nk = d / V::LANES;
+    let l = V::LANES;
+    for x in 0..w {
+        let row = &mut sum[x * d..(x + 1) * d];
+        let sp = row.as_mut_ptr();
+        // SAFETY: `row` has d = nk * LANES values.
+        unsafe {
+            let mut mv = V::load(sp);
+            for k in 1..nk {
+                mv = mv.min(V::load(sp.add(k * l)));
+            }
+            let m = mv.hmin();
+            let mut best = 0;
+            for k in 0..nk {
+                if let Some(i) = V::load(sp.add(k * l)).first_eq(m) {
+                    best = k * l + i;
+                    break;
+                }
+            }
+            let lo = best.saturating_sub(1);
+            let hi = (best + 1).min(d - 1);
+            let saved = [row[lo], row[best], row[hi]];
+            row[lo] = 0x7fff;
+            row[best] = 0x7fff;
+            row[hi] = 0x7fff;
+            let mut mv = V::load(sp);
+            for k in 1..nk {
+                mv = mv.min(V::load(sp.add(k * l)));
+            }
+            let second = mv.hmin();
+            row[lo] = saved[0];
+            row[best] = saved[1];
+            row[hi] = saved[2];
+            sc.wta[x] = Wta {
+                best: best as u16,
+                min: m,
+                second,
+                minus: if best > 0 { saved[0] } else { m },
+                plus: if best + 1 < d { saved[2] } else { m },
+            };
+        }
+    }
+    // The right view's winners from the same sums: right pixel xr sees S(xr + d, d). A
+    // reversed array (t = w - 1 - x + d) makes each pixel's chunk a contiguous run of t.
+    if p.lr_max_diff.is_some() {
+        let rm = &mut *sc.right_min;
+        rm.fill(0x7fff);
+        for x in 0..w {
+            let base = w - 1 - x;
+            // SAFETY: base + d <= w - 1 + d < rm.len(); sum holds w * d values.
+            unsafe {
+                for k in 0..nk {
+                    let t = rm.as_mut_ptr().add(base + k * l);
+                    V::load(t)
+                        .min(V::load(sum.as_ptr().add(x * d + k * l)))
+                        .store(t);
+                }
+            }
+        }
+        sc.disp_r.fill(-1);
+        for x in 0..w {
+            let base = w - 1 - x;
+            for k in 0..nk {
+                // SAFETY: as above.
+                let mut m = unsafe {
+                    V::load(rm.as_ptr().add(base + k * l))
+                        .eq_lanes(V::load(sum.as_ptr().add(x * d + k * l)))
+                };
+                while m != 0 {
+                    let lane = (m.trailing_zeros() / V::LANE_BITS) as usize;
+                    m &= !(((1u64 << V::LANE_BITS) - 1) << (lane as u32 * V::LANE_BITS));
+                    let dd = k * l + lane;
+                    // Increasing x finds the smallest disparity of each right pixel first.
+                    if dd <= x && sc.disp_r[x - dd] < 0 {
+                        sc.disp_r[x - dd] = dd as i32;
+                    }
+                }
+            }
+        }
+    }
+    for x in 0..w {
+        let r = sc.wta[x];
+        let b = r.best as usize;
+        let unique = p.uniqueness == 0
+            || (r.second as u32) * (100 - p.uniqueness.min(99)) >= (r.min as u32) * 100;
+        if b > x || !unique {
+            out[x] = INVALID;
+            kind[x] = Invalid::Mismatch as u8;
+            continue;
+        }
+        if let Some(maxdiff) = p.lr_max_diff {
+            let dr = sc.disp_r[x - b];
+            if dr < 0 || (dr - b as i32).abs() > maxdiff as i32 {
+                out[x] = INVALID;
+                kind[x] = Invalid::Occluded as u8;
+                continue;
+            }
+        }
+        kind[x] = Invalid::Valid as u8;
+        let mut disp = b as f32;
+        if p.subpixel && b > 0 && b + 1 < d {
+            let denom = r.minus as i32 + r.plus as i32 - 2 * r.min as i32;
+            let off = (r.minus as i32 - r.plus as i32) as f32 / (2 * denom.max(1)) as f32;
+            disp += off.clamp(-0.5, 0.5);
+        }
+        out[x] = disp;
+    }
+}
