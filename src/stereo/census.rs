@@ -3,8 +3,9 @@
 //! offset and vignetting differences between the two webcams (their auto-exposure differs).
 //!
 //! Windows up to 64 bits (e.g. 9x7 = 62 bits, 7x7, 5x5) are stored as one `u64` per pixel.
-//! Borders replicate the edge pixels. The loops are written so the compiler vectorises them
-//! over `x`; on x86_64 with AVX2 a copy compiled for AVX2 runs.
+//! Borders replicate the edge pixels. The comparisons run in `u8` lanes into eight byte planes
+//! per row (written so the compiler vectorises them over `x`; on x86_64 with AVX2 a copy
+//! compiled for AVX2 runs), which are then interleaved into the `u64`s.
 
 use crate::image::Gray;
 
@@ -40,6 +41,8 @@ pub struct Census {
     width: usize,
     /// Rows padded by `window.width / 2` replicated pixels on each side.
     padded: Vec<u8>,
+    /// Eight byte planes of one row's bits.
+    planes: Vec<u8>,
 }
 
 impl Census {
@@ -49,6 +52,7 @@ impl Census {
             window,
             width,
             padded: vec![0; window.height * (width + 2 * r)],
+            planes: vec![0; 8 * width],
         }
     }
 
@@ -88,19 +92,32 @@ impl Census {
                 dst[..rx].fill(first);
                 dst[rx + w..].fill(last);
             }
-            let o = &mut out[(y - start) * w..(y - start + 1) * w];
-            o.fill(0);
-            let centre = &self.padded[ry * pw + rx..ry * pw + rx + w];
+            // Comparisons in u8 lanes, eight neighbours per byte plane: bit k of plane g is
+            // neighbour 8g + k in row-major window order (the centre skipped).
+            let (padded, planes) = (&self.padded, &mut self.planes);
+            planes.fill(0);
+            let centre = &padded[ry * pw + rx..ry * pw + rx + w];
+            let mut bit = 0usize;
             for j in 0..self.window.height {
                 for i in 0..self.window.width {
                     if i == rx && j == ry {
                         continue;
                     }
-                    let nb = &self.padded[j * pw + i..j * pw + i + w];
-                    for ((o, &c), &n) in o.iter_mut().zip(centre).zip(nb) {
-                        *o = (*o << 1) | (n < c) as u64;
+                    let nb = &padded[j * pw + i..j * pw + i + w];
+                    let plane = &mut planes[(bit / 8) * w..(bit / 8 + 1) * w];
+                    let k = (bit % 8) as u32;
+                    for ((o, &c), &n) in plane.iter_mut().zip(centre).zip(nb) {
+                        *o |= ((n < c) as u8) << k;
                     }
+                    bit += 1;
                 }
+            }
+            let o = &mut out[(y - start) * w..(y - start + 1) * w];
+            let pl = |g: usize| &planes[g * w..(g + 1) * w];
+            let (p0, p1, p2, p3, p4, p5, p6, p7) =
+                (pl(0), pl(1), pl(2), pl(3), pl(4), pl(5), pl(6), pl(7));
+            for x in 0..w {
+                o[x] = u64::from_le_bytes([p0[x], p1[x], p2[x], p3[x], p4[x], p5[x], p6[x], p7[x]]);
             }
         }
     }
@@ -124,9 +141,9 @@ mod tests {
         );
         let mut out = vec![0u64; 12];
         c.transform(&img, 0..3, &mut out);
-        // Bit order: row-major over the window without the centre, first neighbour highest.
-        // For (1,1): neighbours (0,0) (1,0) (2,0) (0,1) (2,1) (0,2) (1,2) (2,2) -> 1 0 0 1 0 1 0 0.
-        assert_eq!(out[4 + 1], 0b1001_0100);
+        // Bit k is neighbour k in row-major window order without the centre. For (1,1):
+        // neighbours (0,0) (1,0) (2,0) (0,1) (2,1) (0,2) (1,2) (2,2) -> 1 0 0 1 0 1 0 0.
+        assert_eq!(out[4 + 1], 0b0010_1001);
         // At the left border the replicated column equals the centre: not darker.
         assert_eq!(out[4], 0);
         assert!(CensusWindow::W9X7.is_valid() && CensusWindow::W9X7.bits() == 62);

@@ -123,7 +123,7 @@ const DIRS: [(isize, isize); 8] = [
 pub struct HoleFiller {
     width: usize,
     height: usize,
-    /// Per pixel and direction: the nearest valid disparity (NaN if none) ...
+    /// Per direction and pixel (`dir * w * h + p`): the nearest valid disparity (NaN if none) ...
     val: Vec<f32>,
     /// ... and its grey level.
     grey: Vec<u8>,
@@ -151,31 +151,82 @@ impl HoleFiller {
         assert_eq!(guide.size(), (w, h));
         let g = guide.data();
         let data = disp.data_mut();
-        // Directional propagation of the nearest valid pixel.
+        let n = w * h;
+        // Directional propagation of the nearest valid pixel: cand(p) = the pixel before p in
+        // the direction if it is valid, else that pixel's own candidate.
         for (dir, &(dx, dy)) in DIRS.iter().enumerate() {
+            let cv = &mut self.val[dir * n..(dir + 1) * n];
+            let cg = &mut self.grey[dir * n..(dir + 1) * n];
+            if dy == 0 {
+                for y in 0..h {
+                    let (mut lv, mut lg) = (f32::NAN, 0u8);
+                    for xi in 0..w {
+                        let x = if dx > 0 { xi } else { w - 1 - xi };
+                        let p = y * w + x;
+                        cv[p] = lv;
+                        cg[p] = lg;
+                        if data[p].is_finite() {
+                            (lv, lg) = (data[p], g[p]);
+                        }
+                    }
+                }
+                continue;
+            }
             for yi in 0..h {
-                // Visit so that the predecessor (x - dx, y - dy) comes first.
-                let y = if dy >= 0 { yi } else { h - 1 - yi };
-                for xi in 0..w {
-                    let x = if dx >= 0 { xi } else { w - 1 - xi };
-                    let p = y * w + x;
-                    if data[p].is_finite() {
-                        continue;
-                    }
-                    let (px, py) = (x as isize - dx, y as isize - dy);
-                    let slot = p * 8 + dir;
-                    if px < 0 || py < 0 || px >= w as isize || py >= h as isize {
-                        self.val[slot] = f32::NAN;
-                        continue;
-                    }
-                    let q = py as usize * w + px as usize;
-                    if data[q].is_finite() {
-                        self.val[slot] = data[q];
-                        self.grey[slot] = g[q];
-                    } else {
-                        self.val[slot] = self.val[q * 8 + dir];
-                        self.grey[slot] = self.grey[q * 8 + dir];
-                    }
+                // Rows in the order that visits the predecessor row first.
+                let y = if dy > 0 { yi } else { h - 1 - yi };
+                if yi == 0 {
+                    cv[y * w..(y + 1) * w].fill(f32::NAN);
+                    continue;
+                }
+                let py = (y as isize - dy) as usize;
+                let (prev_v, cur_v, prev_g, cur_g) = if py < y {
+                    let (a, b) = cv.split_at_mut(y * w);
+                    let (c, e) = cg.split_at_mut(y * w);
+                    (
+                        &a[py * w..py * w + w],
+                        &mut b[..w],
+                        &c[py * w..py * w + w],
+                        &mut e[..w],
+                    )
+                } else {
+                    let (a, b) = cv.split_at_mut(py * w);
+                    let (c, e) = cg.split_at_mut(py * w);
+                    (
+                        &b[..w],
+                        &mut a[y * w..y * w + w],
+                        &e[..w],
+                        &mut c[y * w..y * w + w],
+                    )
+                };
+                let prev_d = &data[py * w..py * w + w];
+                let prev_gr = &g[py * w..py * w + w];
+                // x - dx must be inside the row; the other column has no predecessor.
+                let (x0, x1) = if dx > 0 {
+                    (1, w)
+                } else if dx < 0 {
+                    (0, w - 1)
+                } else {
+                    (0, w)
+                };
+                if dx > 0 {
+                    cur_v[0] = f32::NAN;
+                } else if dx < 0 {
+                    cur_v[w - 1] = f32::NAN;
+                }
+                let off = (x0 as isize - dx) as usize;
+                let len = x1 - x0;
+                for (((((cv, cg), &dq), &gq), &pv), &pg) in cur_v[x0..x1]
+                    .iter_mut()
+                    .zip(cur_g[x0..x1].iter_mut())
+                    .zip(&prev_d[off..off + len])
+                    .zip(&prev_gr[off..off + len])
+                    .zip(&prev_v[off..off + len])
+                    .zip(&prev_g[off..off + len])
+                {
+                    let valid = dq.is_finite();
+                    *cv = if valid { dq } else { pv };
+                    *cg = if valid { gq } else { pg };
                 }
             }
         }
@@ -185,52 +236,62 @@ impl HoleFiller {
                 continue;
             }
             let x = p % w;
-            // Candidates: (value, from the right?) for the grey-consistent ones, then all.
-            let mut near = [(0f32, false); 8];
-            let mut all = [(0f32, false); 8];
-            let (mut n_near, mut n_all) = (0, 0);
-            for (dir, &(dx, _)) in DIRS.iter().enumerate() {
-                let v = self.val[p * 8 + dir];
-                if v.is_nan() {
-                    continue;
+            // Candidates with a grey level close to the hole's, or all of them if none is.
+            let mut vals = [0f32; 8];
+            let mut right = [0f32; 8];
+            let (mut nv, mut nr) = (0, 0);
+            for strict in [true, false] {
+                for (dir, &(dx, _)) in DIRS.iter().enumerate() {
+                    let v = self.val[dir * n + p];
+                    if v.is_nan()
+                        || (strict && g[p].abs_diff(self.grey[dir * n + p]) > self.max_grey_diff)
+                    {
+                        continue;
+                    }
+                    vals[nv] = v;
+                    nv += 1;
+                    if dx < 0 {
+                        right[nr] = v;
+                        nr += 1;
+                    }
                 }
-                let from_right = dx < 0;
-                all[n_all] = (v, from_right);
-                n_all += 1;
-                if g[p].abs_diff(self.grey[p * 8 + dir]) <= self.max_grey_diff {
-                    near[n_near] = (v, from_right);
-                    n_near += 1;
+                if nv > 0 {
+                    break;
                 }
             }
-            let c: &mut [(f32, bool)] = if n_near >= 1 {
-                &mut near[..n_near]
-            } else {
-                &mut all[..n_all]
-            };
-            if c.is_empty() {
+            if nv == 0 {
                 continue;
             }
-            c.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
+            let vals = &mut vals[..nv];
+            let right = &mut right[..nr];
+            insertion_sort(vals);
+            insertion_sort(right);
             // Near the left edge a pixel whose disparity would put its match beyond the right
             // image has no match at all: continue the surface from the right.
-            let right: &mut [f32] = &mut [0f32; 8];
-            let mut n_right = 0;
-            for &(v, r) in c.iter() {
-                if r {
-                    right[n_right] = v;
-                    n_right += 1;
-                }
-            }
-            data[p] = if n_right > 0 && (x as f32) < right[n_right - 1] {
-                right[n_right / 2]
+            data[p] = if nr > 0 && (x as f32) < right[nr - 1] {
+                right[nr / 2]
             } else if kind[p] == Invalid::Occluded as u8 {
-                c[1.min(c.len() - 1)].0
+                vals[1.min(nv - 1)]
             } else {
-                c[c.len() / 2].0
+                vals[nv / 2]
             };
             filled += 1;
         }
         filled
+    }
+}
+
+/// Sorts a few finite values in place.
+#[inline]
+fn insertion_sort(v: &mut [f32]) {
+    for i in 1..v.len() {
+        let x = v[i];
+        let mut j = i;
+        while j > 0 && v[j - 1] > x {
+            v[j] = v[j - 1];
+            j -= 1;
+        }
+        v[j] = x;
     }
 }
 

@@ -11,9 +11,12 @@
 //! - **8 paths**: a second, bottom-up pass adds bottom-left, bottom and bottom-right; pass one's
 //!   sums are kept in a `u16` volume (`rows x width x disparities`).
 //!
-//! Layout: disparities are contiguous per pixel (`x * D + d`), `D` a multiple of 16, so every
-//! inner loop is a run of `u16` vector operations ([`super::simd::Lanes`]); the right census row
-//! is stored reversed so that `census_r[x - d]` for consecutive `d` is a contiguous load.
+//! Layout: disparities are contiguous per pixel (`x * D + d`), `D` a multiple of 32, so every
+//! inner loop is a run of vector operations ([`super::simd`]). Costs and path costs are `u8`
+//! (32 lanes per AVX2 register): a path cost never exceeds `max cost + P2`, which the parameters
+//! keep below 256, and saturating arithmetic then gives exactly the unbounded result. The sums
+//! `S` are `u16`. The right census row is stored reversed so that `census_r[x - d]` for
+//! consecutive `d` is a contiguous load.
 //!
 //! Threads: rows are split into bands processed in parallel (std scoped threads). A band also
 //! runs `BAND_MARGIN` rows above (and, for 8 paths, below) its own, so the vertical paths enter it
@@ -21,7 +24,7 @@
 //! is allocated in [`SgmMatcher::new`]; per frame nothing is allocated (except the OS threads).
 
 use super::census::{Census, CensusWindow};
-use super::simd::{Backend, Lanes, Scalar};
+use super::simd::{Backend, ByteLanes, Lanes, Scalar};
 use super::{INVALID, StereoError};
 use crate::image::{FloatMap, Gray};
 
@@ -30,7 +33,7 @@ pub const BAND_MARGIN: usize = 24;
 /// Offset of `d = 0` inside a pixel's path-cost vector (room for the `d - 1` sentinel).
 const PAD: usize = 16;
 /// Value of the sentinels at `d = -1` and `d = D`.
-const BIG: u16 = 0x3fff;
+const BIG: u8 = 0xff;
 
 /// Aggregation directions.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -44,14 +47,14 @@ pub enum Paths {
 /// Parameters of the semi-global matcher.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SgmParams {
-    /// Number of disparities searched, `0..num_disp`; rounded up to a multiple of 16.
+    /// Number of disparities searched, `0..num_disp`; rounded up to a multiple of 32.
     pub num_disp: usize,
     /// Census window.
     pub census: CensusWindow,
     /// Penalty for a disparity change of one pixel between neighbours.
-    pub p1: u16,
+    pub p1: u8,
     /// Penalty for larger disparity changes.
-    pub p2: u16,
+    pub p2: u8,
     /// Aggregation directions.
     pub paths: Paths,
     /// Uniqueness margin in percent: the best cost must beat every other disparity (beyond
@@ -72,8 +75,8 @@ impl Default for SgmParams {
         SgmParams {
             num_disp: 64,
             census: CensusWindow::W9X7,
-            p1: 8,
-            p2: 90,
+            p1: 7,
+            p2: 80,
             paths: Paths::Five,
             uniqueness: 5,
             lr_max_diff: Some(1),
@@ -111,20 +114,21 @@ struct Band {
     /// Rows computed (with margins) and rows output.
     rows: std::ops::Range<usize>,
     core: std::ops::Range<usize>,
-    cost: Vec<u16>,
+    cost: Vec<u8>,
     sum: Vec<u16>,
     volume: Vec<u16>,
     rr: Vec<u64>,
     /// Path costs of the previous and current row for the three vertical directions.
-    prev: [Vec<u16>; 3],
-    cur: [Vec<u16>; 3],
-    minprev: [Vec<u16>; 3],
-    mincur: [Vec<u16>; 3],
+    prev: [Vec<u8>; 3],
+    cur: [Vec<u8>; 3],
+    minprev: [Vec<u8>; 3],
+    mincur: [Vec<u8>; 3],
     /// Horizontal path costs of the previous and current pixel.
-    h: [Vec<u16>; 2],
+    h: [Vec<u8>; 2],
     wta: Vec<Wta>,
     disp_r: Vec<i32>,
     right_min: Vec<u16>,
+    window: Vec<u16>,
 }
 
 /// The semi-global matcher, with every buffer allocated for one image size.
@@ -163,13 +167,15 @@ impl SgmMatcher {
                 params.census.width, params.census.height
             )));
         }
-        let d = params.num_disp.div_ceil(16) * 16;
-        // Path costs are bounded by max cost + P2; eight of them must stay below 0x8000.
-        let bound = (params.census.bits() as u32 + params.p2 as u32) * 8;
-        if bound >= 0x7fff || params.p1 == 0 || params.p1 >= params.p2 || params.p2 > 1000 {
+        let d = params.num_disp.div_ceil(32) * 32;
+        // Path costs are bounded by max cost + P2 and live in u8 lanes.
+        let pmax = 255 - params.census.bits();
+        if params.p1 == 0 || params.p1 >= params.p2 || params.p2 as usize > pmax {
             return Err(StereoError::BadParam(format!(
-                "P1 {} / P2 {} (need 0 < P1 < P2 <= 1000)",
-                params.p1, params.p2
+                "P1 {} / P2 {} (need 0 < P1 < P2 <= {pmax} for a {}-bit census)",
+                params.p1,
+                params.p2,
+                params.census.bits()
             )));
         }
         let threads = params.threads.clamp(1, 64).min(height.div_ceil(8));
@@ -200,12 +206,12 @@ impl SgmMatcher {
             let rows = top..bottom;
             let n = rows.len();
             let path_vec = || {
-                let mut v = vec![0u16; (width + 2) * ds];
+                let mut v = vec![0u8; (width + 2) * ds];
                 set_sentinels(&mut v, width, d, ds);
                 v
             };
             let hvec = || {
-                let mut v = vec![0u16; ds];
+                let mut v = vec![0u8; ds];
                 v[PAD - 1] = BIG;
                 v[PAD + d] = BIG;
                 v
@@ -228,7 +234,8 @@ impl SgmMatcher {
                 h: [hvec(), hvec()],
                 wta: vec![Wta::default(); width],
                 disp_r: vec![0; width],
-                right_min: vec![0; width + d + 16],
+                right_min: vec![0x7fff; width + d + 16],
+                window: vec![0; d],
             });
         }
         Ok(SgmMatcher {
@@ -252,7 +259,7 @@ impl SgmMatcher {
         &self.params
     }
 
-    /// Disparities searched (`num_disp` rounded up to a multiple of 16).
+    /// Disparities searched (`num_disp` rounded up to a multiple of 32).
     pub fn num_disp(&self) -> usize {
         self.d
     }
@@ -342,7 +349,7 @@ impl SgmMatcher {
     }
 }
 
-fn set_sentinels(v: &mut [u16], width: usize, d: usize, ds: usize) {
+fn set_sentinels(v: &mut [u8], width: usize, d: usize, ds: usize) {
     for x in 1..=width {
         v[x * ds + PAD - 1] = BIG;
         v[x * ds + PAD + d] = BIG;
@@ -387,7 +394,7 @@ fn band_generic<V: Lanes>(ctx: &Ctx, band: &mut Band, out: &mut [f32], kind: &mu
     let eight = p.paths == Paths::Eight;
     let rows = band.rows.clone();
     let core = band.core.clone();
-    let cmax = p.census.bits() as u16;
+    let cmax = p.census.bits() as u8;
 
     reset_paths(band, w, d, ds);
     for y in rows.clone() {
@@ -423,6 +430,7 @@ fn band_generic<V: Lanes>(ctx: &Ctx, band: &mut Band, out: &mut [f32], kind: &mu
                 wta: &mut band.wta,
                 disp_r: &mut band.disp_r,
                 right_min: &mut band.right_min,
+                window: &mut band.window,
             };
             finish_row::<V>(
                 ctx,
@@ -465,6 +473,7 @@ fn band_generic<V: Lanes>(ctx: &Ctx, band: &mut Band, out: &mut [f32], kind: &mu
                 wta: &mut band.wta,
                 disp_r: &mut band.disp_r,
                 right_min: &mut band.right_min,
+                window: &mut band.window,
             };
             finish_row::<V>(
                 ctx,
@@ -481,6 +490,7 @@ struct RowScratch<'a> {
     wta: &'a mut [Wta],
     disp_r: &'a mut [i32],
     right_min: &'a mut [u16],
+    window: &'a mut [u16],
 }
 
 fn reset_paths(band: &mut Band, w: usize, d: usize, ds: usize) {
@@ -495,7 +505,7 @@ fn reset_paths(band: &mut Band, w: usize, d: usize, ds: usize) {
 
 /// Census Hamming costs of row `y` for every pixel and disparity.
 #[inline(always)]
-fn cost_row<V: Lanes>(ctx: &Ctx, y: usize, rr: &mut [u64], cost: &mut [u16], cmax: u16) {
+fn cost_row<V: Lanes>(ctx: &Ctx, y: usize, rr: &mut [u64], cost: &mut [u8], cmax: u8) {
     let (w, d) = (ctx.w, ctx.d);
     let cl = &ctx.census_l[y * w..(y + 1) * w];
     let cr = &ctx.census_r[y * w..(y + 1) * w];
@@ -503,14 +513,15 @@ fn cost_row<V: Lanes>(ctx: &Ctx, y: usize, rr: &mut [u64], cost: &mut [u16], cma
         *v = cr[w - 1 - k];
     }
     rr[w..].fill(0);
-    let nk = d / V::LANES;
+    let bl = <V::Bytes as ByteLanes>::LANES;
+    let nk = d / bl;
     for x in 0..w {
         let base = w - 1 - x;
         for k in 0..nk {
-            // SAFETY: base + d + LANES <= w - 1 + d + 16 <= rr.len(); cost has w * d entries.
+            // SAFETY: base + d <= w - 1 + d < rr.len(); cost has w * d entries.
             unsafe {
-                V::hamming(cl[x], rr.as_ptr().add(base + k * V::LANES))
-                    .store(cost.as_mut_ptr().add(x * d + k * V::LANES));
+                V::Bytes::hamming(cl[x], rr.as_ptr().add(base + k * bl))
+                    .store(cost.as_mut_ptr().add(x * d + k * bl));
             }
         }
         // Disparities beyond the image's left edge get the largest cost.
@@ -527,28 +538,29 @@ fn cost_row<V: Lanes>(ctx: &Ctx, y: usize, rr: &mut [u64], cost: &mut [u16], cma
 /// # Safety
 /// `cost`, `sum` and `init` hold `w * d` values; `prev`/`cur` hold `(w + 2) * (d + 2 * PAD)`;
 /// `minprev`/`mincur` hold `w + 2`; `h` holds two vectors of `d + 2 * PAD`; `d` is a multiple of
-/// `V::LANES`.
+/// the byte vector width.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 unsafe fn pass_row<V: Lanes>(
     w: usize,
     d: usize,
-    cost: &[u16],
-    prev: &[Vec<u16>; 3],
-    cur: &mut [Vec<u16>; 3],
-    minprev: &[Vec<u16>; 3],
-    mincur: &mut [Vec<u16>; 3],
-    h: Option<&mut [Vec<u16>; 2]>,
-    p1: u16,
-    p2: u16,
+    cost: &[u8],
+    prev: &[Vec<u8>; 3],
+    cur: &mut [Vec<u8>; 3],
+    minprev: &[Vec<u8>; 3],
+    mincur: &mut [Vec<u8>; 3],
+    h: Option<&mut [Vec<u8>; 2]>,
+    p1: u8,
+    p2: u8,
     sum: &mut [u16],
     init: Option<&[u16]>,
 ) {
+    type B<V> = <V as Lanes>::Bytes;
     let ds = d + 2 * PAD;
-    let nk = d / V::LANES;
+    let bl = <B<V> as ByteLanes>::LANES;
     let l = V::LANES;
-    let vp1 = V::splat(p1);
-    let vp2 = V::splat(p2);
+    let nk = d / bl;
+    let vp1 = B::<V>::splat(p1);
     let c = cost.as_ptr();
     let s = sum.as_mut_ptr();
     let pp = [prev[0].as_ptr(), prev[1].as_ptr(), prev[2].as_ptr()];
@@ -563,52 +575,61 @@ unsafe fn pass_row<V: Lanes>(
         }
         None => (std::ptr::null_mut(), std::ptr::null_mut()),
     };
-    let mut hmin_prev = 0u16;
+    let mut hmin_prev = 0u8;
 
     // One path step: new path costs of a pixel from its predecessor's vector `pb` (pointing at
-    // d = 0 of the chunk) and the predecessor's minimum.
+    // the chunk's first disparity) and the predecessor's minimum `mp` (`mp2` = mp + P2).
     #[inline(always)]
-    unsafe fn step<V: Lanes>(cv: V, pb: *const u16, mp: V, mp2: V, vp1: V) -> V {
+    unsafe fn step<Bv: ByteLanes>(cv: Bv, pb: *const u8, mp: Bv, mp2: Bv, vp1: Bv) -> Bv {
         unsafe {
-            let a = V::load(pb);
-            let b = V::load(pb.sub(1)).min(V::load(pb.add(1))).add(vp1);
-            cv.add(a.min(b).min(mp2)).sub(mp)
+            let a = Bv::load(pb);
+            let b = Bv::load(pb.sub(1)).min(Bv::load(pb.add(1))).adds(vp1);
+            cv.adds(a.min(b).min(mp2).subs(mp))
         }
     }
 
     unsafe {
         for x in 0..w {
-            let mut mn = [V::splat(0x7fff); 4];
-            let mut mp = [V::splat(0); 3];
-            let mut mp2 = [V::splat(0); 3];
+            let mut mn = [B::<V>::splat(0xff); 4];
+            let mut mp = [B::<V>::splat(0); 3];
+            let mut mp2 = [B::<V>::splat(0); 3];
             for dir in 0..3 {
                 let m = minprev[dir][x + dir]; // predecessor x - 1 + dir, stored at +1
-                mp[dir] = V::splat(m);
-                mp2[dir] = V::splat(m).add(vp2);
+                mp[dir] = B::<V>::splat(m);
+                mp2[dir] = B::<V>::splat(m.saturating_add(p2));
             }
-            let hm = V::splat(hmin_prev);
-            let hm2 = hm.add(vp2);
+            let hm = B::<V>::splat(hmin_prev);
+            let hm2 = B::<V>::splat(hmin_prev.saturating_add(p2));
             for k in 0..nk {
-                let off = PAD + k * l;
-                let cv = V::load(c.add(x * d + k * l));
-                let mut sv = match init {
-                    Some(i) => V::load(i.as_ptr().add(x * d + k * l)),
-                    None => V::splat(0),
+                let off = PAD + k * bl;
+                let cv = B::<V>::load(c.add(x * d + k * bl));
+                let sp = s.add(x * d + k * bl);
+                let (mut lo, mut hi) = match init {
+                    Some(i) => {
+                        let ip = i.as_ptr().add(x * d + k * bl);
+                        (V::load(ip), V::load(ip.add(l)))
+                    }
+                    None => (V::splat(0), V::splat(0)),
                 };
                 for dir in 0..3 {
                     let pb = pp[dir].add((x + dir) * ds + off);
                     let lv = step(cv, pb, mp[dir], mp2[dir], vp1);
                     lv.store(cp[dir].add((x + 1) * ds + off));
                     mn[dir] = mn[dir].min(lv);
-                    sv = sv.add(lv);
+                    let (a, b) = V::widen(lv);
+                    lo = lo.add(a);
+                    hi = hi.add(b);
                 }
                 if has_h {
                     let lv = step(cv, hp.add(off), hm, hm2, vp1);
                     lv.store(hc.add(off));
                     mn[3] = mn[3].min(lv);
-                    sv = sv.add(lv);
+                    let (a, b) = V::widen(lv);
+                    lo = lo.add(a);
+                    hi = hi.add(b);
                 }
-                sv.store(s.add(x * d + k * l));
+                lo.store(sp);
+                hi.store(sp.add(l));
             }
             for dir in 0..3 {
                 mincur[dir][x + 1] = mn[dir].hmin();
@@ -625,17 +646,19 @@ unsafe fn pass_row<V: Lanes>(
         std::slice::from_raw_parts_mut(hp.add(PAD), d).fill(0);
         hmin_prev = 0;
         for x in (0..w).rev() {
-            let hm = V::splat(hmin_prev);
-            let hm2 = hm.add(vp2);
-            let mut mn = V::splat(0x7fff);
+            let hm = B::<V>::splat(hmin_prev);
+            let hm2 = B::<V>::splat(hmin_prev.saturating_add(p2));
+            let mut mn = B::<V>::splat(0xff);
             for k in 0..nk {
-                let off = PAD + k * l;
-                let cv = V::load(c.add(x * d + k * l));
+                let off = PAD + k * bl;
+                let cv = B::<V>::load(c.add(x * d + k * bl));
                 let lv = step(cv, hp.add(off), hm, hm2, vp1);
                 lv.store(hc.add(off));
                 mn = mn.min(lv);
-                let sp = s.add(x * d + k * l);
-                V::load(sp).add(lv).store(sp);
+                let sp = s.add(x * d + k * bl);
+                let (a, b) = V::widen(lv);
+                V::load(sp).add(a).store(sp);
+                V::load(sp.add(l)).add(b).store(sp.add(l));
             }
             hmin_prev = mn.hmin();
             std::mem::swap(&mut hp, &mut hc);
@@ -674,20 +697,16 @@ fn finish_row<V: Lanes>(
                     break;
                 }
             }
-            let lo = best.saturating_sub(1);
-            let hi = (best + 1).min(d - 1);
-            let saved = [row[lo], row[best], row[hi]];
-            row[lo] = 0x7fff;
-            row[best] = 0x7fff;
-            row[hi] = 0x7fff;
-            let mut mv = V::load(sp);
-            for k in 1..nk {
-                mv = mv.min(V::load(sp.add(k * l)));
-            }
-            let second = mv.hmin();
-            row[lo] = saved[0];
-            row[best] = saved[1];
-            row[hi] = saved[2];
+            let second = if p.uniqueness > 0 {
+                let mut mv = V::load(sp).exclude_near(0, best as u16);
+                for k in 1..nk {
+                    mv = mv.min(V::load(sp.add(k * l)).exclude_near((k * l) as u16, best as u16));
+                }
+                mv.hmin()
+            } else {
+                u16::MAX
+            };
+            let saved = [row[best.saturating_sub(1)], m, row[(best + 1).min(d - 1)]];
             sc.wta[x] = Wta {
                 best: best as u16,
                 min: m,
@@ -700,19 +719,36 @@ fn finish_row<V: Lanes>(
     // The right view's winners from the same sums: right pixel xr sees S(xr + d, d). A
     // reversed array (t = w - 1 - x + d) makes each pixel's chunk a contiguous run of t.
     if p.lr_max_diff.is_some() {
+        // A sliding window of running minima, `win[j]` for right pixel `x - j`: each left
+        // pixel shifts it one lane up and takes the minimum with its sums. What leaves the
+        // window at `j = d - 1` is final. (Working in registers avoids reloading memory that was
+        // just stored at an overlapping offset, which stalls store forwarding.)
         let rm = &mut *sc.right_min;
-        rm.fill(0x7fff);
-        for x in 0..w {
-            let base = w - 1 - x;
-            // SAFETY: base + d <= w - 1 + d < rm.len(); sum holds w * d values.
-            unsafe {
-                for k in 0..nk {
-                    let t = rm.as_mut_ptr().add(base + k * l);
-                    V::load(t)
+        let win = &mut *sc.window;
+        win.fill(0x7fff);
+        let wp = win.as_mut_ptr();
+        // SAFETY: win holds d values, sum w * d, rm w + d + 16.
+        unsafe {
+            for x in 0..w {
+                if x >= d {
+                    rm[w - 1 - (x - d)] = V::load(wp.add(d - l)).last();
+                }
+                for k in (0..nk).rev() {
+                    let cur = V::load(wp.add(k * l));
+                    let prev = if k > 0 {
+                        V::load(wp.add((k - 1) * l))
+                    } else {
+                        V::splat(0x7fff)
+                    };
+                    cur.shift_in(prev)
                         .min(V::load(sum.as_ptr().add(x * d + k * l)))
-                        .store(t);
+                        .store(wp.add(k * l));
                 }
             }
+        }
+        for xr in w.saturating_sub(d)..w {
+            // Right pixel xr was last updated by x = w - 1 at j = w - 1 - xr.
+            rm[w - 1 - xr] = win[w - 1 - xr];
         }
         sc.disp_r.fill(-1);
         for x in 0..w {

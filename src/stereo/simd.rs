@@ -1,6 +1,7 @@
-//! The few vector operations the semi-global matcher needs, on lanes of `u16`, with one backend
-//! per instruction set: AVX2 (16 lanes, chosen at run time on x86_64), SSE2 (8 lanes, the x86_64
-//! baseline), NEON (8 lanes, aarch64) and a portable scalar reference (8 lanes in an array).
+//! The few vector operations the semi-global matcher needs, on lanes of `u16` ([`Lanes`]) and
+//! of `u8` ([`ByteLanes`], twice as many), with one backend per instruction set: AVX2 (16/32
+//! lanes, chosen at run time on x86_64), SSE2 (8/16 lanes, the x86_64 baseline), NEON (8/16
+//! lanes, aarch64) and a portable scalar reference (arrays of 8/16).
 //!
 //! The matcher's kernels are written once, generic over [`Lanes`], and instantiated per backend
 //! inside a function compiled for that instruction set (`#[target_feature]`), so each backend
@@ -60,7 +61,7 @@ impl Backend {
         Backend::available().contains(&self)
     }
 
-    /// Number of `u16` lanes per vector.
+    /// Number of `u16` lanes per vector (`u8` vectors have twice as many).
     pub fn lanes(self) -> usize {
         match self {
             Backend::Avx2 => 16,
@@ -79,10 +80,12 @@ impl Backend {
     }
 }
 
-/// A vector of `u16` lanes. All pointer arguments must be valid for `LANES` elements (`u16`)
-/// or `LANES` census words (`u64`); no alignment is required.
+/// A vector of `u16` lanes. Pointer arguments must be valid for `LANES` elements; no alignment
+/// is required.
 pub trait Lanes: Copy {
     const LANES: usize;
+    /// The `u8` vector of the same width (2 * LANES lanes).
+    type Bytes: ByteLanes;
     /// # Safety
     /// `p` valid for `LANES` reads.
     unsafe fn load(p: *const u16) -> Self;
@@ -91,7 +94,6 @@ pub trait Lanes: Copy {
     unsafe fn store(self, p: *mut u16);
     fn splat(v: u16) -> Self;
     fn add(self, o: Self) -> Self;
-    fn sub(self, o: Self) -> Self;
     fn min(self, o: Self) -> Self;
     /// Minimum over the lanes.
     fn hmin(self) -> u16;
@@ -105,26 +107,55 @@ pub trait Lanes: Copy {
         let m = self.eq_lanes(Self::splat(v));
         (m != 0).then(|| (m.trailing_zeros() / Self::LANE_BITS) as usize)
     }
-    /// Lane `i` = number of bits that differ between `a` and `b[i]`.
+    /// The bytes widened to `u16`: (lanes 0..LANES, lanes LANES..2*LANES).
+    fn widen(b: Self::Bytes) -> (Self, Self);
+    /// Lanes whose index `base + i` is within 1 of `best` set to `0x7fff` (values < 0x8000).
+    fn exclude_near(self, base: u16, best: u16) -> Self;
+    /// `[prev[LANES - 1], self[0], ..., self[LANES - 2]]`: shifts one lane up, carrying in.
+    fn shift_in(self, prev: Self) -> Self;
+    /// The last lane.
+    fn last(self) -> u16;
+}
+
+/// A vector of `u8` lanes. Pointer arguments must be valid for `LANES` elements (or census
+/// words); no alignment is required.
+pub trait ByteLanes: Copy {
+    const LANES: usize;
+    /// # Safety
+    /// `p` valid for `LANES` reads.
+    unsafe fn load(p: *const u8) -> Self;
+    /// # Safety
+    /// `p` valid for `LANES` writes.
+    unsafe fn store(self, p: *mut u8);
+    fn splat(v: u8) -> Self;
+    /// Saturating add.
+    fn adds(self, o: Self) -> Self;
+    /// Saturating subtract.
+    fn subs(self, o: Self) -> Self;
+    fn min(self, o: Self) -> Self;
+    /// Minimum over the lanes.
+    fn hmin(self) -> u8;
+    /// Lane `i` = number of bits that differ between `a` and `b[i]` (at most 64).
     /// # Safety
     /// `b` valid for `LANES` reads.
     unsafe fn hamming(a: u64, b: *const u64) -> Self;
 }
 
-/// The portable reference backend.
+/// The portable reference backend (`u16` lanes).
 #[derive(Clone, Copy, Debug)]
 pub struct Scalar([u16; 8]);
 
+/// The portable reference backend (`u8` lanes).
+#[derive(Clone, Copy, Debug)]
+pub struct ScalarBytes([u8; 16]);
+
 impl Lanes for Scalar {
     const LANES: usize = 8;
+    type Bytes = ScalarBytes;
     #[inline(always)]
     unsafe fn load(p: *const u16) -> Self {
-        let mut v = [0u16; 8];
-        for (i, e) in v.iter_mut().enumerate() {
-            // SAFETY: the caller guarantees 8 readable elements.
-            *e = unsafe { *p.add(i) };
-        }
-        Scalar(v)
+        // SAFETY: the caller guarantees 8 readable elements.
+        Scalar(std::array::from_fn(|i| unsafe { *p.add(i) }))
     }
     #[inline(always)]
     unsafe fn store(self, p: *mut u16) {
@@ -140,10 +171,6 @@ impl Lanes for Scalar {
     #[inline(always)]
     fn add(self, o: Self) -> Self {
         Scalar(std::array::from_fn(|i| self.0[i].wrapping_add(o.0[i])))
-    }
-    #[inline(always)]
-    fn sub(self, o: Self) -> Self {
-        Scalar(std::array::from_fn(|i| self.0[i].wrapping_sub(o.0[i])))
     }
     #[inline(always)]
     fn min(self, o: Self) -> Self {
@@ -163,27 +190,93 @@ impl Lanes for Scalar {
         m
     }
     #[inline(always)]
-    unsafe fn hamming(a: u64, b: *const u64) -> Self {
-        // SAFETY: the caller guarantees 8 readable census words.
+    fn widen(b: ScalarBytes) -> (Self, Self) {
+        (
+            Scalar(std::array::from_fn(|i| b.0[i] as u16)),
+            Scalar(std::array::from_fn(|i| b.0[8 + i] as u16)),
+        )
+    }
+    #[inline(always)]
+    fn exclude_near(self, base: u16, best: u16) -> Self {
         Scalar(std::array::from_fn(|i| {
-            (a ^ unsafe { *b.add(i) }).count_ones() as u16
+            if (base + i as u16).abs_diff(best) <= 1 {
+                0x7fff
+            } else {
+                self.0[i]
+            }
+        }))
+    }
+    #[inline(always)]
+    fn shift_in(self, prev: Self) -> Self {
+        Scalar(std::array::from_fn(|i| {
+            if i == 0 { prev.0[7] } else { self.0[i - 1] }
+        }))
+    }
+    #[inline(always)]
+    fn last(self) -> u16 {
+        self.0[7]
+    }
+}
+
+impl ByteLanes for ScalarBytes {
+    const LANES: usize = 16;
+    #[inline(always)]
+    unsafe fn load(p: *const u8) -> Self {
+        // SAFETY: the caller guarantees 16 readable elements.
+        ScalarBytes(std::array::from_fn(|i| unsafe { *p.add(i) }))
+    }
+    #[inline(always)]
+    unsafe fn store(self, p: *mut u8) {
+        for (i, &e) in self.0.iter().enumerate() {
+            // SAFETY: the caller guarantees 16 writable elements.
+            unsafe { *p.add(i) = e };
+        }
+    }
+    #[inline(always)]
+    fn splat(v: u8) -> Self {
+        ScalarBytes([v; 16])
+    }
+    #[inline(always)]
+    fn adds(self, o: Self) -> Self {
+        ScalarBytes(std::array::from_fn(|i| self.0[i].saturating_add(o.0[i])))
+    }
+    #[inline(always)]
+    fn subs(self, o: Self) -> Self {
+        ScalarBytes(std::array::from_fn(|i| self.0[i].saturating_sub(o.0[i])))
+    }
+    #[inline(always)]
+    fn min(self, o: Self) -> Self {
+        ScalarBytes(std::array::from_fn(|i| self.0[i].min(o.0[i])))
+    }
+    #[inline(always)]
+    fn hmin(self) -> u8 {
+        *self.0.iter().min().expect("16 lanes")
+    }
+    #[inline(always)]
+    unsafe fn hamming(a: u64, b: *const u64) -> Self {
+        // SAFETY: the caller guarantees 16 readable census words.
+        ScalarBytes(std::array::from_fn(|i| {
+            (a ^ unsafe { *b.add(i) }).count_ones() as u8
         }))
     }
 }
 
 #[cfg(target_arch = "x86_64")]
-pub use x86::{Avx2, Sse2};
+pub use x86::{Avx2, Avx2Bytes, Sse2, Sse2Bytes};
 
 #[cfg(target_arch = "x86_64")]
 mod x86 {
-    use super::Lanes;
+    use super::{ByteLanes, Lanes};
     use std::arch::x86_64::*;
 
-    /// SSE2: 8 lanes in an `__m128i`.
+    /// SSE2: 8 `u16` lanes.
     #[derive(Clone, Copy)]
     pub struct Sse2(__m128i);
+    /// SSE2: 16 `u8` lanes.
+    #[derive(Clone, Copy)]
+    pub struct Sse2Bytes(__m128i);
 
-    /// Per-byte population count with SSE2 only (SWAR), summed per 64-bit half by `psadbw`.
+    /// Population count of each 64-bit half with SSE2 only (SWAR bytes, summed by `psadbw`).
     #[inline(always)]
     unsafe fn popcnt_epi64_sse2(x: __m128i) -> __m128i {
         unsafe {
@@ -200,8 +293,27 @@ mod x86 {
         }
     }
 
+    /// Eight Hamming distances as `u16` (words `b[0..8]`), in order.
+    #[inline(always)]
+    unsafe fn hamming8_sse2(av: __m128i, b: *const u64) -> __m128i {
+        unsafe {
+            let c = |i: usize| {
+                popcnt_epi64_sse2(_mm_xor_si128(
+                    av,
+                    _mm_loadu_si128(b.add(2 * i) as *const __m128i),
+                ))
+            };
+            // Each `c` holds two counts in 32-bit lanes 0 and 2; two rounds of signed packing
+            // put the eight counts in order.
+            let ab = _mm_packs_epi32(c(0), c(1));
+            let cd = _mm_packs_epi32(c(2), c(3));
+            _mm_packs_epi32(ab, cd)
+        }
+    }
+
     impl Lanes for Sse2 {
         const LANES: usize = 8;
+        type Bytes = Sse2Bytes;
         #[inline(always)]
         unsafe fn load(p: *const u16) -> Self {
             unsafe { Sse2(_mm_loadu_si128(p as *const __m128i)) }
@@ -219,11 +331,8 @@ mod x86 {
             unsafe { Sse2(_mm_add_epi16(self.0, o.0)) }
         }
         #[inline(always)]
-        fn sub(self, o: Self) -> Self {
-            unsafe { Sse2(_mm_sub_epi16(self.0, o.0)) }
-        }
-        #[inline(always)]
         fn min(self, o: Self) -> Self {
+            // Signed minimum: every value the matcher keeps in u16 lanes is below 0x8000.
             unsafe { Sse2(_mm_min_epi16(self.0, o.0)) }
         }
         #[inline(always)]
@@ -241,30 +350,103 @@ mod x86 {
             unsafe { _mm_movemask_epi8(_mm_cmpeq_epi16(self.0, o.0)) as u32 as u64 }
         }
         #[inline(always)]
+        fn widen(b: Sse2Bytes) -> (Self, Self) {
+            unsafe {
+                let z = _mm_setzero_si128();
+                (
+                    Sse2(_mm_unpacklo_epi8(b.0, z)),
+                    Sse2(_mm_unpackhi_epi8(b.0, z)),
+                )
+            }
+        }
+        #[inline(always)]
+        fn exclude_near(self, base: u16, best: u16) -> Self {
+            unsafe {
+                let idx = _mm_add_epi16(
+                    _mm_setr_epi16(0, 1, 2, 3, 4, 5, 6, 7),
+                    _mm_set1_epi16(base as i16),
+                );
+                let b = _mm_set1_epi16(best as i16);
+                let dist = _mm_max_epi16(_mm_sub_epi16(idx, b), _mm_sub_epi16(b, idx));
+                let near = _mm_cmpgt_epi16(_mm_set1_epi16(2), dist);
+                Sse2(_mm_or_si128(
+                    self.0,
+                    _mm_and_si128(near, _mm_set1_epi16(0x7fff)),
+                ))
+            }
+        }
+        #[inline(always)]
+        fn shift_in(self, prev: Self) -> Self {
+            unsafe {
+                Sse2(_mm_or_si128(
+                    _mm_slli_si128(self.0, 2),
+                    _mm_srli_si128(prev.0, 14),
+                ))
+            }
+        }
+        #[inline(always)]
+        fn last(self) -> u16 {
+            unsafe { _mm_extract_epi16(self.0, 7) as u16 }
+        }
+    }
+
+    impl ByteLanes for Sse2Bytes {
+        const LANES: usize = 16;
+        #[inline(always)]
+        unsafe fn load(p: *const u8) -> Self {
+            unsafe { Sse2Bytes(_mm_loadu_si128(p as *const __m128i)) }
+        }
+        #[inline(always)]
+        unsafe fn store(self, p: *mut u8) {
+            unsafe { _mm_storeu_si128(p as *mut __m128i, self.0) }
+        }
+        #[inline(always)]
+        fn splat(v: u8) -> Self {
+            unsafe { Sse2Bytes(_mm_set1_epi8(v as i8)) }
+        }
+        #[inline(always)]
+        fn adds(self, o: Self) -> Self {
+            unsafe { Sse2Bytes(_mm_adds_epu8(self.0, o.0)) }
+        }
+        #[inline(always)]
+        fn subs(self, o: Self) -> Self {
+            unsafe { Sse2Bytes(_mm_subs_epu8(self.0, o.0)) }
+        }
+        #[inline(always)]
+        fn min(self, o: Self) -> Self {
+            unsafe { Sse2Bytes(_mm_min_epu8(self.0, o.0)) }
+        }
+        #[inline(always)]
+        fn hmin(self) -> u8 {
+            unsafe {
+                let m = _mm_min_epu8(self.0, _mm_shuffle_epi32(self.0, 0x4e));
+                let m = _mm_min_epu8(m, _mm_shuffle_epi32(m, 0xb1));
+                let m = _mm_min_epu8(m, _mm_srli_epi32(m, 16));
+                let m = _mm_min_epu8(m, _mm_srli_epi32(m, 8));
+                _mm_cvtsi128_si32(m) as u8
+            }
+        }
+        #[inline(always)]
         unsafe fn hamming(a: u64, b: *const u64) -> Self {
             unsafe {
                 let av = _mm_set1_epi64x(a as i64);
-                let c = |i: usize| {
-                    popcnt_epi64_sse2(_mm_xor_si128(
-                        av,
-                        _mm_loadu_si128(b.add(2 * i) as *const __m128i),
-                    ))
-                };
-                // Each `c` holds two counts in 32-bit lanes 0 and 2; two rounds of packing put
-                // the eight counts in order.
-                let ab = _mm_packs_epi32(c(0), c(1));
-                let cd = _mm_packs_epi32(c(2), c(3));
-                Sse2(_mm_packs_epi32(ab, cd))
+                let lo = hamming8_sse2(av, b);
+                let hi = hamming8_sse2(av, b.add(8));
+                Sse2Bytes(_mm_packus_epi16(lo, hi))
             }
         }
     }
 
-    /// AVX2: 16 lanes in an `__m256i`.
+    /// AVX2: 16 `u16` lanes.
     #[derive(Clone, Copy)]
     pub struct Avx2(__m256i);
+    /// AVX2: 32 `u8` lanes.
+    #[derive(Clone, Copy)]
+    pub struct Avx2Bytes(__m256i);
 
     impl Lanes for Avx2 {
         const LANES: usize = 16;
+        type Bytes = Avx2Bytes;
         #[inline(always)]
         unsafe fn load(p: *const u16) -> Self {
             unsafe { Avx2(_mm256_loadu_si256(p as *const __m256i)) }
@@ -280,10 +462,6 @@ mod x86 {
         #[inline(always)]
         fn add(self, o: Self) -> Self {
             unsafe { Avx2(_mm256_add_epi16(self.0, o.0)) }
-        }
-        #[inline(always)]
-        fn sub(self, o: Self) -> Self {
-            unsafe { Avx2(_mm256_sub_epi16(self.0, o.0)) }
         }
         #[inline(always)]
         fn min(self, o: Self) -> Self {
@@ -305,6 +483,81 @@ mod x86 {
             unsafe { _mm256_movemask_epi8(_mm256_cmpeq_epi16(self.0, o.0)) as u32 as u64 }
         }
         #[inline(always)]
+        fn widen(b: Avx2Bytes) -> (Self, Self) {
+            unsafe {
+                (
+                    Avx2(_mm256_cvtepu8_epi16(_mm256_castsi256_si128(b.0))),
+                    Avx2(_mm256_cvtepu8_epi16(_mm256_extracti128_si256(b.0, 1))),
+                )
+            }
+        }
+        #[inline(always)]
+        fn exclude_near(self, base: u16, best: u16) -> Self {
+            unsafe {
+                let iota = _mm256_setr_epi16(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+                let idx = _mm256_add_epi16(iota, _mm256_set1_epi16(base as i16));
+                let dist = _mm256_abs_epi16(_mm256_sub_epi16(idx, _mm256_set1_epi16(best as i16)));
+                let near = _mm256_cmpgt_epi16(_mm256_set1_epi16(2), dist);
+                Avx2(_mm256_or_si256(
+                    self.0,
+                    _mm256_and_si256(near, _mm256_set1_epi16(0x7fff)),
+                ))
+            }
+        }
+        #[inline(always)]
+        fn shift_in(self, prev: Self) -> Self {
+            unsafe {
+                // Low half: (prev.hi, self.lo); high half: (self.lo, self.hi).
+                let t = _mm256_permute2x128_si256(prev.0, self.0, 0x21);
+                Avx2(_mm256_alignr_epi8(self.0, t, 14))
+            }
+        }
+        #[inline(always)]
+        fn last(self) -> u16 {
+            unsafe { _mm256_extract_epi16(self.0, 15) as u16 }
+        }
+    }
+
+    impl ByteLanes for Avx2Bytes {
+        const LANES: usize = 32;
+        #[inline(always)]
+        unsafe fn load(p: *const u8) -> Self {
+            unsafe { Avx2Bytes(_mm256_loadu_si256(p as *const __m256i)) }
+        }
+        #[inline(always)]
+        unsafe fn store(self, p: *mut u8) {
+            unsafe { _mm256_storeu_si256(p as *mut __m256i, self.0) }
+        }
+        #[inline(always)]
+        fn splat(v: u8) -> Self {
+            unsafe { Avx2Bytes(_mm256_set1_epi8(v as i8)) }
+        }
+        #[inline(always)]
+        fn adds(self, o: Self) -> Self {
+            unsafe { Avx2Bytes(_mm256_adds_epu8(self.0, o.0)) }
+        }
+        #[inline(always)]
+        fn subs(self, o: Self) -> Self {
+            unsafe { Avx2Bytes(_mm256_subs_epu8(self.0, o.0)) }
+        }
+        #[inline(always)]
+        fn min(self, o: Self) -> Self {
+            unsafe { Avx2Bytes(_mm256_min_epu8(self.0, o.0)) }
+        }
+        #[inline(always)]
+        fn hmin(self) -> u8 {
+            unsafe {
+                let m = _mm_min_epu8(
+                    _mm256_castsi256_si128(self.0),
+                    _mm256_extracti128_si256(self.0, 1),
+                );
+                let m = _mm_min_epu8(m, _mm_srli_epi16(m, 8));
+                // The odd bytes now hold garbage; the even bytes as u16 are the candidates.
+                let m = _mm_and_si128(m, _mm_set1_epi16(0xff));
+                _mm_cvtsi128_si32(_mm_minpos_epu16(m)) as u8
+            }
+        }
+        #[inline(always)]
         unsafe fn hamming(a: u64, b: *const u64) -> Self {
             unsafe {
                 let av = _mm256_set1_epi64x(a as i64);
@@ -321,32 +574,46 @@ mod x86 {
                         _mm256_shuffle_epi8(lut, _mm256_and_si256(_mm256_srli_epi16(x, 4), low));
                     _mm256_sad_epu8(_mm256_add_epi8(lo, hi), _mm256_setzero_si256())
                 };
-                // Counts of words 4i..4i+4 sit in the 64-bit lanes of c(i). Packing works per
-                // 128-bit half, so the result is reordered with a 64-bit then a 32-bit shuffle.
-                let ab = _mm256_packs_epi32(c(0), c(1));
-                let cd = _mm256_packs_epi32(c(2), c(3));
-                let p = _mm256_packs_epi32(ab, cd);
-                let p = _mm256_permute4x64_epi64(p, 0b11_01_10_00);
-                Avx2(_mm256_shuffle_epi32(p, 0b11_01_10_00))
+                // c(i) holds the counts of words 4i..4i+4 in its 64-bit lanes. Packing works
+                // per 128-bit half: afterwards half 0 holds words (4i, 4i+1) and half 1 words
+                // (4i+2, 4i+3) of every i, as byte pairs; a 64-bit permute and a byte shuffle
+                // interleave the pairs back into order.
+                let p01 = _mm256_packs_epi32(c(0), c(1));
+                let p23 = _mm256_packs_epi32(c(2), c(3));
+                let p45 = _mm256_packs_epi32(c(4), c(5));
+                let p67 = _mm256_packs_epi32(c(6), c(7));
+                let q0 = _mm256_packs_epi32(p01, p23);
+                let q1 = _mm256_packs_epi32(p45, p67);
+                let x = _mm256_packus_epi16(q0, q1);
+                let x = _mm256_permute4x64_epi64(x, 0b11_01_10_00);
+                let shuf = _mm256_setr_epi8(
+                    0, 1, 8, 9, 2, 3, 10, 11, 4, 5, 12, 13, 6, 7, 14, 15, 0, 1, 8, 9, 2, 3, 10, 11,
+                    4, 5, 12, 13, 6, 7, 14, 15,
+                );
+                Avx2Bytes(_mm256_shuffle_epi8(x, shuf))
             }
         }
     }
 }
 
 #[cfg(target_arch = "aarch64")]
-pub use arm::Neon;
+pub use arm::{Neon, NeonBytes};
 
 #[cfg(target_arch = "aarch64")]
 mod arm {
-    use super::Lanes;
+    use super::{ByteLanes, Lanes};
     use std::arch::aarch64::*;
 
-    /// NEON: 8 lanes in a `uint16x8_t`.
+    /// NEON: 8 `u16` lanes.
     #[derive(Clone, Copy)]
     pub struct Neon(uint16x8_t);
+    /// NEON: 16 `u8` lanes.
+    #[derive(Clone, Copy)]
+    pub struct NeonBytes(uint8x16_t);
 
     impl Lanes for Neon {
         const LANES: usize = 8;
+        type Bytes = NeonBytes;
         #[inline(always)]
         unsafe fn load(p: *const u16) -> Self {
             unsafe { Neon(vld1q_u16(p)) }
@@ -362,10 +629,6 @@ mod arm {
         #[inline(always)]
         fn add(self, o: Self) -> Self {
             unsafe { Neon(vaddq_u16(self.0, o.0)) }
-        }
-        #[inline(always)]
-        fn sub(self, o: Self) -> Self {
-            unsafe { Neon(vsubq_u16(self.0, o.0)) }
         }
         #[inline(always)]
         fn min(self, o: Self) -> Self {
@@ -385,18 +648,71 @@ mod arm {
             }
         }
         #[inline(always)]
+        fn widen(b: NeonBytes) -> (Self, Self) {
+            unsafe { (Neon(vmovl_u8(vget_low_u8(b.0))), Neon(vmovl_high_u8(b.0))) }
+        }
+        #[inline(always)]
+        fn exclude_near(self, base: u16, best: u16) -> Self {
+            unsafe {
+                const IOTA: [u16; 8] = [0, 1, 2, 3, 4, 5, 6, 7];
+                let idx = vaddq_u16(vld1q_u16(IOTA.as_ptr()), vdupq_n_u16(base));
+                let near = vcltq_u16(vabdq_u16(idx, vdupq_n_u16(best)), vdupq_n_u16(2));
+                Neon(vorrq_u16(self.0, vandq_u16(near, vdupq_n_u16(0x7fff))))
+            }
+        }
+        #[inline(always)]
+        fn shift_in(self, prev: Self) -> Self {
+            unsafe { Neon(vextq_u16(prev.0, self.0, 7)) }
+        }
+        #[inline(always)]
+        fn last(self) -> u16 {
+            unsafe { vgetq_lane_u16(self.0, 7) }
+        }
+    }
+
+    impl ByteLanes for NeonBytes {
+        const LANES: usize = 16;
+        #[inline(always)]
+        unsafe fn load(p: *const u8) -> Self {
+            unsafe { NeonBytes(vld1q_u8(p)) }
+        }
+        #[inline(always)]
+        unsafe fn store(self, p: *mut u8) {
+            unsafe { vst1q_u8(p, self.0) }
+        }
+        #[inline(always)]
+        fn splat(v: u8) -> Self {
+            unsafe { NeonBytes(vdupq_n_u8(v)) }
+        }
+        #[inline(always)]
+        fn adds(self, o: Self) -> Self {
+            unsafe { NeonBytes(vqaddq_u8(self.0, o.0)) }
+        }
+        #[inline(always)]
+        fn subs(self, o: Self) -> Self {
+            unsafe { NeonBytes(vqsubq_u8(self.0, o.0)) }
+        }
+        #[inline(always)]
+        fn min(self, o: Self) -> Self {
+            unsafe { NeonBytes(vminq_u8(self.0, o.0)) }
+        }
+        #[inline(always)]
+        fn hmin(self) -> u8 {
+            unsafe { vminvq_u8(self.0) }
+        }
+        #[inline(always)]
         unsafe fn hamming(a: u64, b: *const u64) -> Self {
             unsafe {
                 let av = vdupq_n_u64(a);
                 let c = |i: usize| {
                     vcntq_u8(vreinterpretq_u8_u64(veorq_u64(av, vld1q_u64(b.add(2 * i)))))
                 };
-                // Pairwise byte sums, three times: byte i of the result is word i's count.
-                let s01 = vpaddq_u8(c(0), c(1));
-                let s23 = vpaddq_u8(c(2), c(3));
-                let s = vpaddq_u8(s01, s23);
-                let s = vpaddq_u8(s, s);
-                Neon(vmovl_u8(vget_low_u8(s)))
+                // Pairwise byte sums, three rounds: byte i of the result is word i's count.
+                let e01 = vpaddq_u8(c(0), c(1));
+                let e23 = vpaddq_u8(c(2), c(3));
+                let e45 = vpaddq_u8(c(4), c(5));
+                let e67 = vpaddq_u8(c(6), c(7));
+                NeonBytes(vpaddq_u8(vpaddq_u8(e01, e23), vpaddq_u8(e45, e67)))
             }
         }
     }
@@ -430,8 +746,6 @@ mod tests {
             assert!((0..n).all(|i| out[i] == data[i] + data[n + i]));
             a.min(b).store(out.as_mut_ptr());
             assert!((0..n).all(|i| out[i] == data[i].min(data[n + i])));
-            a.add(V::splat(1000)).sub(b).store(out.as_mut_ptr());
-            assert!((0..n).all(|i| out[i] == data[i] + 1000 - data[n + i]));
             assert_eq!(a.hmin(), *data[..n].iter().min().unwrap());
             assert_eq!(
                 a.first_eq(data[3]),
@@ -443,11 +757,53 @@ mod tests {
                 let bits = (m >> (i as u32 * V::LANE_BITS)) & ((1 << V::LANE_BITS) - 1);
                 assert_eq!(bits != 0, data[i] <= data[n + i]);
             }
-            let w = words(7, n);
-            for &x in &words(99, 5) {
-                V::hamming(x, w.as_ptr()).store(out.as_mut_ptr());
+            for (base, best) in [(0u16, 0u16), (0, 5), (16, 15), (16, 17), (32, 100)] {
+                a.exclude_near(base, best).store(out.as_mut_ptr());
                 for i in 0..n {
-                    assert_eq!(out[i] as u32, (x ^ w[i]).count_ones());
+                    let near = (base + i as u16).abs_diff(best) <= 1;
+                    assert_eq!(
+                        out[i],
+                        if near { 0x7fff } else { data[i] },
+                        "{base} {best} {i}"
+                    );
+                }
+            }
+            a.shift_in(b).store(out.as_mut_ptr());
+            assert_eq!(out[0], data[2 * n - 1]);
+            assert!((1..n).all(|i| out[i] == data[i - 1]));
+            assert_eq!(a.last(), data[n - 1]);
+            // Bytes.
+            let nb = <V::Bytes as ByteLanes>::LANES;
+            assert_eq!(nb, 2 * n);
+            let bytes: Vec<u8> = (0..2 * nb).map(|i| ((i * 97 + 5) % 251) as u8).collect();
+            let mut ob = vec![0u8; nb];
+            let x = V::Bytes::load(bytes.as_ptr());
+            let y = V::Bytes::load(bytes.as_ptr().add(nb));
+            x.adds(y).store(ob.as_mut_ptr());
+            assert!((0..nb).all(|i| ob[i] == bytes[i].saturating_add(bytes[nb + i])));
+            x.subs(y).store(ob.as_mut_ptr());
+            assert!((0..nb).all(|i| ob[i] == bytes[i].saturating_sub(bytes[nb + i])));
+            x.min(y).store(ob.as_mut_ptr());
+            assert!((0..nb).all(|i| ob[i] == bytes[i].min(bytes[nb + i])));
+            x.adds(V::Bytes::splat(7)).store(ob.as_mut_ptr());
+            assert!((0..nb).all(|i| ob[i] == bytes[i].saturating_add(7)));
+            assert_eq!(x.hmin(), *bytes[..nb].iter().min().unwrap());
+            // A minimum in the last lane, and in an odd lane, are found too.
+            for pos in [nb - 1, 3] {
+                let mut z = vec![200u8; nb];
+                z[pos] = 17;
+                assert_eq!(V::Bytes::load(z.as_ptr()).hmin(), 17);
+            }
+            let (lo, hi) = V::widen(x);
+            lo.store(out.as_mut_ptr());
+            assert!((0..n).all(|i| out[i] == bytes[i] as u16));
+            hi.store(out.as_mut_ptr());
+            assert!((0..n).all(|i| out[i] == bytes[n + i] as u16));
+            let w = words(7, nb);
+            for &c in &words(99, 5) {
+                V::Bytes::hamming(c, w.as_ptr()).store(ob.as_mut_ptr());
+                for i in 0..nb {
+                    assert_eq!(ob[i] as u32, (c ^ w[i]).count_ones(), "lane {i}");
                 }
             }
         }

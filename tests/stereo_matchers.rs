@@ -1,0 +1,244 @@
+//! The matchers on real and synthetic data: accuracy on the Middlebury motorcycle pair, known
+//! disparity on warped synthetic pairs (a slanted floor, a box in front of a wall), every SIMD
+//! backend equal to the scalar reference, and threaded results close to single-threaded ones.
+
+mod common;
+
+use navcam::image::FloatMap;
+use navcam::stereo::eval::score;
+use navcam::stereo::sgm::{Paths, SgmMatcher, SgmParams};
+use navcam::stereo::simd::Backend;
+use navcam::stereo::{MatcherConfig, Method, StereoMatcher};
+
+fn run(config: MatcherConfig, l: &navcam::image::Gray, r: &navcam::image::Gray) -> (FloatMap, f64) {
+    let mut m = StereoMatcher::new(l.width(), l.height(), config).unwrap();
+    let mut out = FloatMap::default();
+    m.compute(l, r, &mut out).unwrap();
+    let matched = m.matched_pixels() as f64 / (l.width() * l.height()) as f64;
+    (out, matched)
+}
+
+#[test]
+fn sgm_on_middlebury_motorcycle() {
+    let (l, r, gt) = common::motorcycle();
+    let (d, matched) = run(MatcherConfig::new(Method::Sgm, 64, 1), &l, &r);
+    let s = score(&d, &gt, 2.0);
+    println!(
+        "SGM motorcycle: bad-2.0 {:.2} %, density {:.1} %, matched {:.1} %",
+        s.bad * 100.0,
+        s.density * 100.0,
+        matched * 100.0
+    );
+    // Measured 8.7 % (OpenCV's SGBM: about 18 %); the target is 12 %.
+    assert!(s.bad <= 0.105, "bad-2.0 {}", s.bad);
+    assert!(s.density >= 0.99);
+    assert!(matched >= 0.8, "{matched}");
+    // Without hole filling the matched pixels alone are mostly right.
+    let mut c = MatcherConfig::new(Method::Sgm, 64, 1);
+    c.fill = false;
+    let (raw, _) = run(c, &l, &r);
+    let sr = score(&raw, &gt, 2.0);
+    let wrong_among_matched = sr.bad - (1.0 - sr.density);
+    assert!(wrong_among_matched <= 0.06, "{sr:?}");
+}
+
+#[test]
+fn sad_baseline_on_middlebury_is_worse_than_sgm() {
+    let (l, r, gt) = common::motorcycle();
+    let (d, _) = run(MatcherConfig::new(Method::Sad, 64, 1), &l, &r);
+    let s = score(&d, &gt, 2.0);
+    println!(
+        "SAD motorcycle: bad-2.0 {:.2} %, density {:.1} %",
+        s.bad * 100.0,
+        s.density * 100.0
+    );
+    assert!(s.bad > 0.15 && s.bad < 0.6, "{s:?}");
+}
+
+#[test]
+fn slanted_floor_has_its_known_disparity() {
+    // A floor-like surface: disparity grows linearly from 4 px (top) to 28 px (bottom).
+    let (w, h) = (320, 240);
+    let truth = |_x: usize, y: usize| 4.0 + 24.0 * y as f32 / (h - 1) as f32;
+    let (l, r, gt) = common::warped_pair(w, h, 11, truth);
+    for method in [Method::Sgm, Method::Sad] {
+        let (d, _) = run(MatcherConfig::new(method, 32, 1), &l, &r);
+        let (mut n, mut good, mut err) = (0, 0, 0.0f64);
+        for y in 8..h - 8 {
+            for x in 40..w - 8 {
+                let (v, g) = (d.get(x, y), gt.get(x, y));
+                n += 1;
+                if (v - g).abs() <= 0.5 {
+                    good += 1;
+                }
+                if v.is_finite() {
+                    err += (v - g).abs() as f64;
+                }
+            }
+        }
+        let frac = good as f64 / n as f64;
+        println!(
+            "{method:?} slanted floor: {:.1} % within 0.5 px, mean error {:.3} px",
+            frac * 100.0,
+            err / n as f64
+        );
+        let want = if method == Method::Sgm { 0.95 } else { 0.85 };
+        assert!(frac >= want, "{method:?}: {frac}");
+        if method == Method::Sgm {
+            assert!(err / (n as f64) <= 0.2);
+        }
+    }
+}
+
+#[test]
+fn box_in_front_of_a_wall() {
+    // A fronto-parallel wall at 9 px and a box at 25 px.
+    let (w, h) = (320, 240);
+    let in_box = |x: usize, y: usize| (120..220).contains(&x) && (70..170).contains(&y);
+    let layers = [
+        common::Layer {
+            region: Box::new(|_, _| true),
+            disp: 9,
+            seed: 5,
+        },
+        common::Layer {
+            region: Box::new(in_box),
+            disp: 25,
+            seed: 6,
+        },
+    ];
+    let (l, r, gt) = common::layered_pair(w, h, &layers);
+    let (d, _) = run(MatcherConfig::new(Method::Sgm, 48, 1), &l, &r);
+    let (mut nb, mut gb, mut nw, mut gw) = (0, 0, 0, 0);
+    for y in 4..h - 4 {
+        for x in 40..w - 4 {
+            // Skip 6 px around the box's outline (occlusions and the matcher's window).
+            let near_edge = (114..226).contains(&x)
+                && (64..176).contains(&y)
+                && !((126..214).contains(&x) && (76..164).contains(&y));
+            if near_edge {
+                continue;
+            }
+            let ok = (d.get(x, y) - gt.get(x, y)).abs() <= 1.0;
+            if in_box(x, y) {
+                nb += 1;
+                gb += ok as usize;
+            } else {
+                nw += 1;
+                gw += ok as usize;
+            }
+        }
+    }
+    let (fb, fw) = (gb as f64 / nb as f64, gw as f64 / nw as f64);
+    println!(
+        "box {:.1} %, wall {:.1} % within 1 px",
+        fb * 100.0,
+        fw * 100.0
+    );
+    assert!(fb >= 0.97 && fw >= 0.97, "box {fb}, wall {fw}");
+}
+
+fn sgm_raw(
+    l: &navcam::image::Gray,
+    r: &navcam::image::Gray,
+    params: SgmParams,
+) -> (Vec<u32>, Vec<u8>) {
+    let mut m = SgmMatcher::new(l.width(), l.height(), params).unwrap();
+    let mut out = FloatMap::default();
+    m.compute(l, r, &mut out).unwrap();
+    (
+        out.data().iter().map(|v| v.to_bits()).collect(),
+        m.invalid_kinds().to_vec(),
+    )
+}
+
+#[test]
+fn every_simd_backend_equals_the_scalar_reference() {
+    let (l, r, _) = common::motorcycle();
+    let (l, r) = (
+        common::crop(&l, 200, 150, 240, 120),
+        common::crop(&r, 200, 150, 240, 120),
+    );
+    let backends = Backend::available();
+    println!("backends: {backends:?}");
+    assert!(backends.len() >= 2, "no SIMD backend on this CPU");
+    for paths in [Paths::Five, Paths::Eight] {
+        for num_disp in [64, 96] {
+            let base = SgmParams {
+                num_disp,
+                paths,
+                backend: Some(Backend::Scalar),
+                ..SgmParams::default()
+            };
+            let reference = sgm_raw(&l, &r, base.clone());
+            let valid = reference.1.iter().filter(|&&k| k == 0).count();
+            assert!(
+                valid > l.width() * l.height() / 2,
+                "reference is mostly invalid"
+            );
+            for &b in &backends[1..] {
+                let got = sgm_raw(
+                    &l,
+                    &r,
+                    SgmParams {
+                        backend: Some(b),
+                        ..base.clone()
+                    },
+                );
+                assert!(
+                    got == reference,
+                    "{b:?} differs from scalar ({paths:?}, {num_disp})"
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn threads_agree_with_a_single_thread() {
+    let (l, r, gt) = common::motorcycle();
+    for paths in [Paths::Five, Paths::Eight] {
+        let mut c1 = MatcherConfig::new(Method::Sgm, 64, 1);
+        c1.sgm.paths = paths;
+        let mut c4 = c1.clone();
+        c4.sgm.threads = 4;
+        let (d1, _) = run(c1, &l, &r);
+        let (d4, _) = run(c4, &l, &r);
+        let same = d1
+            .data()
+            .iter()
+            .zip(d4.data())
+            .filter(|(a, b)| {
+                a == b || (a.is_finite() && b.is_finite() && (**a - **b).abs() <= 0.25)
+            })
+            .count();
+        let frac = same as f64 / d1.data().len() as f64;
+        let (s1, s4) = (score(&d1, &gt, 2.0), score(&d4, &gt, 2.0));
+        println!(
+            "{paths:?}: {:.2} % of pixels agree; bad-2.0 {:.2} % vs {:.2} %",
+            frac * 100.0,
+            s1.bad * 100.0,
+            s4.bad * 100.0
+        );
+        assert!(frac >= 0.97, "{frac}");
+        assert!((s1.bad - s4.bad).abs() <= 0.005);
+    }
+}
+
+#[test]
+fn bad_sizes_and_parameters_are_errors() {
+    let g = navcam::image::Gray::new(64, 48);
+    let mut m = StereoMatcher::new(64, 48, MatcherConfig::default()).unwrap();
+    let mut out = FloatMap::default();
+    let e = m
+        .compute(&g, &navcam::image::Gray::new(63, 48), &mut out)
+        .unwrap_err();
+    assert!(e.to_string().contains("right image is 63x48"), "{e}");
+    let mut c = MatcherConfig::default();
+    c.sgm.p1 = 200;
+    assert!(StereoMatcher::new(64, 48, c).is_err());
+    let mut c = MatcherConfig::new(Method::Sad, 64, 1);
+    c.sad.window = 4;
+    assert!(StereoMatcher::new(64, 48, c).is_err());
+    assert!(StereoMatcher::new(1, 48, MatcherConfig::default()).is_err());
+}
