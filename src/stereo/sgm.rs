@@ -792,9 +792,11 @@ fn finish_row<V: Lanes>(
         kind[x] = Invalid::Valid as u8;
         let mut disp = b as f32;
         if p.subpixel && b > 0 && b + 1 < d {
-            let denom = r.minus as i32 + r.plus as i32 - 2 * r.min as i32;
-            let off = (r.minus as i32 - r.plus as i32) as f32 / (2 * denom.max(1)) as f32;
-            disp += off.clamp(-0.5, 0.5);
+            // Equiangular (V-shaped) fit: census costs are L1-like, for which a parabola
+            // pulls sub-pixel positions towards integers.
+            let (m, a, c) = (r.min as i32, r.minus as i32, r.plus as i32);
+            let denom = 2 * (a - m).max(c - m).max(1);
+            disp += ((a - c) as f32 / denom as f32).clamp(-0.5, 0.5);
         }
         out[x] = disp;
     }

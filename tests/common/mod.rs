@@ -169,16 +169,18 @@ pub struct SceneBox {
 
 /// Ray-casts the floor (z = 0) and boxes for the left (`right = false`) or right camera of
 /// `rig`, with textured surfaces (value noise in surface coordinates) and a flat far wall at
-/// `wall_m` ahead. Returns the grey image; for the left camera also the true disparity.
+/// `wall_m` ahead. Returns the grey image, the true disparity (left camera) and the true floor
+/// mask (255 where the floor is the first surface hit).
 pub fn render(
     rig: &navcam::rig::Rig,
     boxes: &[SceneBox],
     wall_m: f64,
     right: bool,
-) -> (Gray, FloatMap) {
+) -> (Gray, FloatMap, Gray) {
     let (w, h) = (rig.width as usize, rig.height as usize);
     let mut img = Gray::new(w, h);
     let mut disp = FloatMap::filled(w, h, f32::INFINITY);
+    let mut floor = Gray::new(w, h);
     let oy = if right { -rig.baseline_m } else { 0.0 };
     let origin = [0.0, oy, rig.height_m];
     let tex = |a: f64, b: f64, seed: u64| {
@@ -190,11 +192,13 @@ pub fn render(
         for u in 0..w {
             let r = rig.pixel_ray(u as f64, v as f64); // depth along the optical axis = t
             let mut best = (f64::INFINITY, 0.5);
+            let mut on_floor = false;
             // Floor.
             if r[2] < -1e-9 {
                 let t = -origin[2] / r[2];
                 let (x, y) = (origin[0] + r[0] * t, origin[1] + r[1] * t);
                 best = (t, tex(x, y, 1));
+                on_floor = true;
             }
             // Far wall x = wall_m.
             if r[0] > 1e-9 {
@@ -202,6 +206,7 @@ pub fn render(
                 if t < best.0 {
                     let (y, z) = (origin[1] + r[1] * t, origin[2] + r[2] * t);
                     best = (t, tex(y, z, 7));
+                    on_floor = false;
                 }
             }
             for (bi, b) in boxes.iter().enumerate() {
@@ -237,15 +242,17 @@ pub fn render(
                         _ => (p[0], p[1]),
                     };
                     best = (t0, tex(a, c, 100 + 10 * bi as u64 + hit_axis as u64));
+                    on_floor = false;
                 }
             }
             img.set(u, v, (best.1 * 255.0).round().clamp(0.0, 255.0) as u8);
             if best.0.is_finite() && !right {
                 disp.set(u, v, (rig.focal_baseline() / best.0) as f32);
             }
+            floor.set(u, v, if on_floor { 255 } else { 0 });
         }
     }
-    (img, disp)
+    (img, disp, floor)
 }
 
 /// The true free distance per heading for boxes (and a wall at `wall_m`) with the nav

@@ -1,0 +1,179 @@
+//! `navcam disparity` as a whole binary: PFM orientation and values on a synthetic pair, the
+//! JSON report, colour PNG output, rectification with a calibration file, and clear errors.
+
+mod common;
+
+use std::process::Command;
+
+fn navcam() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_navcam"))
+}
+
+#[test]
+fn writes_middlebury_pfm_bottom_row_first_and_reports_json() {
+    let dir = tempfile::tempdir().unwrap();
+    let (w, h) = (200usize, 120usize);
+    // The top half of the scene is a wall at 10 px, the bottom half a nearer one at 20 px.
+    let layers = [
+        common::Layer {
+            region: Box::new(|_, _| true),
+            disp: 10,
+            seed: 3,
+        },
+        common::Layer {
+            region: Box::new(move |_, y| y >= h / 2),
+            disp: 20,
+            seed: 4,
+        },
+    ];
+    let (l, r, _) = common::layered_pair(w, h, &layers);
+    let (lp, rp) = (dir.path().join("l.png"), dir.path().join("r.png"));
+    navcam::imageio::write_gray(&lp, &l).unwrap();
+    navcam::imageio::write_gray(&rp, &r).unwrap();
+    let (pfm, png) = (dir.path().join("d.pfm"), dir.path().join("d.png"));
+    let out = navcam()
+        .args(["disparity", "--left"])
+        .arg(&lp)
+        .arg("--right")
+        .arg(&rp)
+        .args([
+            "--max-disp",
+            "32",
+            "--repeat",
+            "3",
+            "--color",
+            "jet",
+            "--out",
+        ])
+        .arg(&pfm)
+        .arg("--png")
+        .arg(&png)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stdout = String::from_utf8(out.stdout).unwrap();
+    let line = stdout.lines().last().unwrap();
+    let j: serde_json::Value = serde_json::from_str(line).unwrap();
+    assert_eq!(j["method"], "sgm");
+    assert_eq!(j["width"], 200);
+    assert_eq!(j["num_disp"], 32);
+    assert_eq!(j["repeat"], 3);
+    assert!(j["median_ms"].as_f64().unwrap() > 0.0);
+    assert!(j["density"].as_f64().unwrap() > 0.95);
+
+    // Raw bytes: header, then rows from the bottom of the image to the top.
+    let bytes = std::fs::read(&pfm).unwrap();
+    let header = format!("Pf\n{w} {h}\n-1.0\n");
+    assert!(bytes.starts_with(header.as_bytes()));
+    let px = |row_from_bottom: usize, x: usize| {
+        let i = header.len() + (row_from_bottom * w + x) * 4;
+        f32::from_le_bytes(bytes[i..i + 4].try_into().unwrap())
+    };
+    assert!(
+        (px(5, 100) - 20.0).abs() < 0.5,
+        "bottom rows come first: {}",
+        px(5, 100)
+    );
+    assert!(
+        (px(h - 6, 100) - 10.0).abs() < 0.5,
+        "top rows come last: {}",
+        px(h - 6, 100)
+    );
+    // Read back, row 0 is the top.
+    let d = navcam::imageio::read_pfm(&pfm).unwrap();
+    assert!((d.get(100, 5) - 10.0).abs() < 0.5 && (d.get(100, h - 6) - 20.0).abs() < 0.5);
+
+    // The colour PNG: nearer (bottom) is redder in JET.
+    let rgb = navcam::imageio::read_rgb(&png).unwrap();
+    assert_eq!(rgb.size(), (w, h));
+    let (top, bottom) = (rgb.get(100, 5), rgb.get(100, h - 6));
+    assert!(
+        bottom[0] > top[0] && top[2] > bottom[2],
+        "top {top:?} bottom {bottom:?}"
+    );
+}
+
+#[test]
+fn rectifies_with_a_calibration_and_runs_sad() {
+    let dir = tempfile::tempdir().unwrap();
+    let pfm = dir.path().join("d.pfm");
+    let out = navcam()
+        .args(["disparity", "--method", "sad", "--max-disp", "64", "--left"])
+        .arg(common::data("stereo-calib/left01.jpg"))
+        .arg("--right")
+        .arg(common::data("stereo-calib/right01.jpg"))
+        .arg("--calib")
+        .arg(common::data("stereo-calib/calib_mdrt.yml"))
+        .arg("--out")
+        .arg(&pfm)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let j: serde_json::Value =
+        serde_json::from_str(String::from_utf8(out.stdout).unwrap().trim()).unwrap();
+    assert_eq!(j["method"], "sad");
+    assert_eq!(
+        (j["width"].as_u64(), j["height"].as_u64()),
+        (Some(640), Some(480))
+    );
+    assert_eq!(navcam::imageio::read_pfm(&pfm).unwrap().size(), (640, 480));
+}
+
+#[test]
+fn bad_input_gives_clear_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let pfm = dir.path().join("d.pfm");
+    let left = common::data("stereo-calib/left01.jpg");
+    let right = common::data("stereo-calib/right01.jpg");
+    let run = |extra: &[&std::ffi::OsStr]| {
+        let out = navcam()
+            .arg("disparity")
+            .args(extra)
+            .arg("--out")
+            .arg(&pfm)
+            .output()
+            .unwrap();
+        assert!(!out.status.success());
+        String::from_utf8(out.stderr).unwrap()
+    };
+    let e = run(&[
+        "--left".as_ref(),
+        dir.path().join("missing.png").as_os_str(),
+        "--right".as_ref(),
+        right.as_os_str(),
+    ]);
+    assert!(e.contains("missing.png"), "{e}");
+    let bad = dir.path().join("bad.yml");
+    let text = std::fs::read_to_string(common::data("stereo-calib/calib_mdrt.yml")).unwrap();
+    std::fs::write(
+        &bad,
+        text.replace("rows: 3\n   cols: 1", "rows: 2\n   cols: 1"),
+    )
+    .unwrap();
+    let e = run(&[
+        "--left".as_ref(),
+        left.as_os_str(),
+        "--right".as_ref(),
+        right.as_os_str(),
+        "--calib".as_ref(),
+        bad.as_os_str(),
+    ]);
+    assert!(e.contains("`T`") && e.contains("bad.yml"), "{e}");
+    let e = run(&[
+        "--left".as_ref(),
+        left.as_os_str(),
+        "--right".as_ref(),
+        right.as_os_str(),
+        "--paths".as_ref(),
+        "7".as_ref(),
+    ]);
+    assert!(e.contains("--paths"), "{e}");
+}

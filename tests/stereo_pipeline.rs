@@ -1,0 +1,143 @@
+//! The whole stereo stage on rendered scenes: a textured floor, boxes and a far wall ray-cast
+//! for both cameras of the rig (tests/common), then matched, the floor fitted, the free distance
+//! per heading and the nearest obstacle compared with the scene's geometry.
+
+mod common;
+
+use common::{SceneBox, render, true_free};
+use navcam::nav::HEADINGS_DEG;
+use navcam::rig::Rig;
+use navcam::stereo::pipeline::{PipelineConfig, StereoPipeline};
+
+struct Run {
+    free: [f32; 7],
+    truth: [f32; 7],
+    nearest: Option<f32>,
+    iou: f64,
+    fit: navcam::stereo::floor::FloorFit,
+}
+
+fn run(scene_rig: &Rig, nominal: &Rig, boxes: &[SceneBox], wall_m: f64) -> Run {
+    let (l, _, floor_gt) = render(scene_rig, boxes, wall_m, false);
+    let (r, _, _) = render(scene_rig, boxes, wall_m, true);
+    let mut p = StereoPipeline::new(nominal, PipelineConfig::default()).unwrap();
+    let out = p.process(&l, &r).unwrap();
+    let (mut inter, mut union) = (0usize, 0usize);
+    for (a, b) in out.floor_mask.data().iter().zip(floor_gt.data()) {
+        inter += (*a == 255 && *b == 255) as usize;
+        union += (*a == 255 || *b == 255) as usize;
+    }
+    Run {
+        free: out.free_space,
+        truth: true_free(boxes, wall_m),
+        nearest: out.nearest_obstacle_m,
+        iou: inter as f64 / union.max(1) as f64,
+        fit: out.floor,
+    }
+}
+
+fn check_free(r: &Run) {
+    for (i, (&f, &t)) in r.free.iter().zip(&r.truth).enumerate() {
+        // Never more than 5 cm beyond the truth (safety), at most 15 cm short of it.
+        assert!(
+            f <= t + 0.05 && f >= t - 0.15,
+            "heading {}: stereo {f}, truth {t}; all {:?} vs {:?}",
+            HEADINGS_DEG[i],
+            r.free,
+            r.truth
+        );
+    }
+}
+
+#[test]
+fn open_floor_is_free_and_fitted() {
+    let rig = Rig::default();
+    let r = run(&rig, &rig, &[], 6.0);
+    println!(
+        "free {:?} truth {:?} iou {:.3} fit h {:.3} pitch {:.2}",
+        r.free, r.truth, r.iou, r.fit.height_m, r.fit.pitch_deg
+    );
+    assert!(!r.fit.fallback);
+    assert!(
+        (r.fit.height_m - 0.95).abs() < 0.03 && (r.fit.pitch_deg - 25.0).abs() < 1.0,
+        "{:?}",
+        r.fit
+    );
+    assert!(r.iou >= 0.9, "floor IoU {}", r.iou);
+    check_free(&r);
+    assert_eq!(r.nearest, None);
+}
+
+#[test]
+fn a_box_ahead() {
+    let rig = Rig::default();
+    let boxes = [SceneBox {
+        x: (1.2, 1.6),
+        y: (-0.2, 0.2),
+        top: 0.35,
+    }];
+    let r = run(&rig, &rig, &boxes, 6.0);
+    println!(
+        "free {:?} truth {:?} nearest {:?} iou {:.3}",
+        r.free, r.truth, r.nearest, r.iou
+    );
+    check_free(&r);
+    let n = r.nearest.expect("the box is in the path");
+    assert!((1.05..=1.25).contains(&n), "{n}");
+    assert!(r.iou >= 0.85, "floor IoU {}", r.iou);
+}
+
+#[test]
+fn boxes_left_and_right_with_a_real_mount_that_differs_from_the_nominal_one() {
+    // The real mount is lower and pitched more than the rig says; the floor fit must find it.
+    let nominal = Rig::default();
+    let real = Rig {
+        height_m: 0.90,
+        pitch_deg: 28.0,
+        ..nominal.clone()
+    };
+    let boxes = [
+        SceneBox {
+            x: (1.0, 1.3),
+            y: (0.25, 0.6),
+            top: 0.5,
+        },
+        SceneBox {
+            x: (1.5, 1.8),
+            y: (-0.7, -0.3),
+            top: 0.3,
+        },
+    ];
+    let r = run(&real, &nominal, &boxes, 5.0);
+    println!(
+        "free {:?} truth {:?} fit h {:.3} pitch {:.2}",
+        r.free, r.truth, r.fit.height_m, r.fit.pitch_deg
+    );
+    // Measured: 0.913 m, 28.5 deg (the fit reads the floor slightly high and steep, ~1.5 cm and
+    // ~0.5 deg, also on the nominal mount).
+    assert!(
+        (r.fit.height_m - 0.90).abs() < 0.03 && (r.fit.pitch_deg - 28.0).abs() < 1.0,
+        "{:?}",
+        r.fit
+    );
+    check_free(&r);
+}
+
+#[test]
+fn a_tall_obstacle_inside_the_blind_zone_is_not_missed() {
+    let rig = Rig::default();
+    // 0.6 m ahead: its foot is below the view (floor visible from ~0.83 m), its top is not.
+    let boxes = [SceneBox {
+        x: (0.6, 0.9),
+        y: (-0.3, 0.3),
+        top: 0.8,
+    }];
+    let r = run(&rig, &rig, &boxes, 6.0);
+    println!(
+        "free {:?} truth {:?} nearest {:?}",
+        r.free, r.truth, r.nearest
+    );
+    let n = r.nearest.expect("seen");
+    assert!((0.45..=0.65).contains(&n), "{n}");
+    assert!(r.free[3] <= 0.65);
+}
