@@ -22,11 +22,11 @@
 //! 1. **capture** ([`source`]): a [`source::FrameSource`] yields synchronised stereo pairs: the
 //!    V4L2 camera pair on the Pi (`capture`, behind the `v4l` feature), a recorded session
 //!    ([`session`]), or the simulator ([`sim`]).
-//! 2. **rectify** (`calib`): undistort and rectify both eyes with lookup tables built once from
+//! 2. **rectify** ([`calib`]): undistort and rectify both eyes with lookup tables built once from
 //!    an OpenCV calibration file, so that matching points lie on the same row.
-//! 3. **stereo** (`stereo`): a semi-global matcher gives disparity, then depth, the floor plane,
+//! 3. **stereo** ([`stereo`]): a semi-global matcher gives disparity, then depth, the floor plane,
 //!    a stereo floor mask and the free distance per heading: the safety backup the thesis
-//!    asked for.
+//!    asked for ([`stereo::pipeline::StereoPipeline`]).
 //! 4. **segment** (`segment`): a small int8 network (tract) segments the free floor from the left
 //!    image alone.
 //! 5. **classify** (`classify`): the thesis's PanoNavi-style CNN classifies the floor mask into

@@ -11,9 +11,15 @@
 //! let mut stereo = StereoPipeline::new(&rig, PipelineConfig::default()).unwrap();
 //! // per frame (left/right already rectified, grey):
 //! let out = stereo.process(&left, &right).unwrap();
-//! let f = out.free_space;            // [f32; 7] in nav::HEADINGS_DEG order, metres, <= 2.0
-//! let stop = out.nearest_obstacle_m.is_some_and(|d| d < 0.5);
+//! if out.usable() {
+//!     let f = out.free_space;            // [f32; 7] in nav::HEADINGS_DEG order, metres, <= 2.0
+//!     let stop = out.nearest_obstacle_m.is_some_and(|d| d < 0.5);
+//! }
 //! ```
+//!
+//! For `decide`: `StereoView { free: out.free_space, nearest_m: out.nearest_obstacle_m }` when
+//! `out.usable()`, else no stereo view. Nearer than [`StereoPipeline::visible_from_m`] the floor
+//! itself is not seen (see [`super::freespace`]).
 //!
 //! The disparity used for the floor and free space is the hole-filled one (so textureless
 //! surfaces get the disparity of their edges); the floor plane is fitted only to pixels that
@@ -60,6 +66,18 @@ pub struct StereoOutput<'a> {
     pub nearest_obstacle_m: Option<f32>,
     /// Share of pixels matched before hole filling.
     pub matched_fraction: f32,
+}
+
+/// Least share of matched pixels for a frame's stereo result to be trusted.
+pub const MIN_USABLE_MATCHED: f32 = 0.25;
+
+impl StereoOutput<'_> {
+    /// Whether the result is worth using: enough pixels were really matched (a lens covered,
+    /// a blank wall filling the view or a failed camera give few matches). The decision stage
+    /// takes `free_space` and `nearest_obstacle_m` only when this holds.
+    pub fn usable(&self) -> bool {
+        self.matched_fraction >= MIN_USABLE_MATCHED
+    }
 }
 
 /// The stereo stage: matcher, floor fit and free space, with all buffers allocated once.

@@ -83,6 +83,7 @@ impl SadMatcher {
     }
 
     /// Absolute differences of row `y` for every pixel and disparity into `ad`.
+    #[inline(always)]
     fn abs_diff_row(&mut self, left: &Gray, right: &Gray, y: usize) {
         let (w, d) = (self.width, self.params.num_disp);
         let (l, r) = (left.row(y), right.row(y));
@@ -106,6 +107,32 @@ impl SadMatcher {
 
     /// Matches a rectified pair into `out`: disparity in pixels, [`INVALID`] where none.
     pub fn compute(
+        &mut self,
+        left: &Gray,
+        right: &Gray,
+        out: &mut FloatMap,
+    ) -> Result<(), StereoError> {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: AVX2 is present. The same code, vectorised by the compiler for AVX2.
+            return unsafe { self.compute_avx2(left, right, out) };
+        }
+        self.compute_generic(left, right, out)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn compute_avx2(
+        &mut self,
+        left: &Gray,
+        right: &Gray,
+        out: &mut FloatMap,
+    ) -> Result<(), StereoError> {
+        self.compute_generic(left, right, out)
+    }
+
+    #[inline(always)]
+    fn compute_generic(
         &mut self,
         left: &Gray,
         right: &Gray,
@@ -173,10 +200,11 @@ impl SadMatcher {
                 }
                 let u = self.params.uniqueness.min(99);
                 if u > 0 {
-                    let unique = s.iter().enumerate().all(|(k, &v)| {
-                        k.abs_diff(best) <= 1 || (v as u32) * (100 - u) >= m as u32 * 100
-                    });
-                    if !unique {
+                    // The best cost more than one disparity away must be clearly worse.
+                    let before = s[..best.saturating_sub(1)].iter().min().copied();
+                    let after = s.get(best + 2..).and_then(|t| t.iter().min().copied());
+                    let second = before.into_iter().chain(after).min().unwrap_or(u16::MAX);
+                    if (second as u32) * (100 - u) < m as u32 * 100 {
                         *o = INVALID;
                         continue;
                     }

@@ -301,21 +301,20 @@ impl SgmMatcher {
             let census = &mut self.census;
             let cl = self.census_l.chunks_mut(chunk_rows * w);
             let cr = self.census_r.chunks_mut(chunk_rows * w);
-            std::thread::scope(|s| {
-                for (i, ((c, ol), or)) in census.iter_mut().zip(cl).zip(cr).enumerate() {
+            let jobs = census
+                .iter_mut()
+                .zip(cl)
+                .zip(cr)
+                .enumerate()
+                .map(|(i, ((c, ol), or))| {
                     let r0 = i * chunk_rows;
                     let rows = r0..(r0 + chunk_rows).min(h);
-                    let job = move || {
+                    move || {
                         c.transform(left, rows.clone(), ol);
                         c.transform(right, rows, or);
-                    };
-                    if threads == 1 {
-                        job();
-                    } else {
-                        s.spawn(job);
                     }
-                }
-            });
+                });
+            run_jobs(threads, jobs);
         }
 
         // Matching, one band per thread; each writes its own rows of `out` and `kind`.
@@ -329,23 +328,31 @@ impl SgmMatcher {
         let backend = self.backend;
         let mut out_rows: &mut [f32] = out.data_mut();
         let mut kind_rows: &mut [u8] = &mut self.kind;
+        let ctx = &ctx;
+        let jobs = self.bands.iter_mut().map(|band| {
+            let n = band.core.len() * w;
+            let (o, rest) = std::mem::take(&mut out_rows).split_at_mut(n);
+            out_rows = rest;
+            let (k, krest) = std::mem::take(&mut kind_rows).split_at_mut(n);
+            kind_rows = krest;
+            move || run_band(backend, ctx, band, o, k)
+        });
+        run_jobs(threads, jobs);
+        Ok(())
+    }
+}
+
+/// Runs the jobs on scoped threads, or in this thread when `threads == 1` (then nothing is
+/// allocated: no thread, no scope).
+fn run_jobs<F: FnOnce() + Send>(threads: usize, jobs: impl Iterator<Item = F>) {
+    if threads == 1 {
+        jobs.for_each(|job| job());
+    } else {
         std::thread::scope(|s| {
-            for band in self.bands.iter_mut() {
-                let n = band.core.len() * w;
-                let (o, rest) = std::mem::take(&mut out_rows).split_at_mut(n);
-                out_rows = rest;
-                let (k, krest) = std::mem::take(&mut kind_rows).split_at_mut(n);
-                kind_rows = krest;
-                let ctx = &ctx;
-                let mut job = move || run_band(backend, ctx, band, o, k);
-                if threads == 1 {
-                    job();
-                } else {
-                    s.spawn(job);
-                }
+            for job in jobs {
+                s.spawn(job);
             }
         });
-        Ok(())
     }
 }
 
