@@ -9,7 +9,7 @@
 //! thread CPU time per run (robust to a shared machine; equal to wall time when it is quiet).
 //! Prints a table and one JSON line per measurement. The load average is printed first.
 
-#[path = "../tests/common/mod.rs"]
+#[path = "../tests/stereo_common/mod.rs"]
 mod common;
 
 use navcam::image::{FloatMap, Gray};

@@ -1,12 +1,24 @@
 //! `navcam disparity` as a whole binary: PFM orientation and values on a synthetic pair, the
 //! JSON report, colour PNG output, rectification with a calibration file, and clear errors.
 
+#[path = "stereo_common/mod.rs"]
 mod common;
 
 use std::process::Command;
 
+/// The binary under test, started through `NAVCAM_BIN_RUNNER` (e.g. `qemu-aarch64 -L
+/// /usr/aarch64-linux-gnu`) when the tests run under an emulator.
 fn navcam() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_navcam"))
+    let bin = env!("CARGO_BIN_EXE_navcam");
+    match std::env::var("NAVCAM_BIN_RUNNER") {
+        Ok(runner) if !runner.trim().is_empty() => {
+            let mut parts = runner.split_whitespace();
+            let mut cmd = Command::new(parts.next().expect("non-empty runner"));
+            cmd.args(parts).arg(bin);
+            cmd
+        }
+        _ => Command::new(bin),
+    }
 }
 
 #[test]

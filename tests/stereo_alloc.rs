@@ -3,6 +3,7 @@
 //! counting global allocator checks it (this binary holds a single test so nothing else runs
 //! meanwhile).
 
+#[path = "stereo_common/mod.rs"]
 mod common;
 
 use navcam::calib::{Rectifier, RectifyOptions, StereoCalibration};

@@ -2,6 +2,7 @@
 //! disparity on warped synthetic pairs (a slanted floor, a box in front of a wall), every SIMD
 //! backend equal to the scalar reference, and threaded results close to single-threaded ones.
 
+#[path = "stereo_common/mod.rs"]
 mod common;
 
 use navcam::image::FloatMap;

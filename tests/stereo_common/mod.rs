@@ -1,5 +1,6 @@
-//! Shared helpers of the integration tests: test data paths and synthetic stereo pairs with
-//! known disparity (a random texture warped by a disparity field).
+//! Shared helpers of the stereo integration tests (and `benches/stereo.rs`): test data paths,
+//! synthetic stereo pairs with known disparity (a random texture warped by a disparity field,
+//! layered fronto-parallel surfaces) and a ray-caster for floor-and-boxes scenes seen by a rig.
 #![allow(dead_code)]
 
 use navcam::image::{FloatMap, Gray};
