@@ -148,11 +148,13 @@ fn rendered(name: &'static str, rig: &Rig, num_disp: usize, dir: &Path) -> Case 
             x: (1.2, 1.6),
             y: (-0.25, 0.15),
             top: 0.35,
+            plain: false,
         },
         common::SceneBox {
             x: (0.9, 1.3),
             y: (0.35, 0.7),
             top: 0.7,
+            plain: false,
         },
     ];
     let (left, _, _) = common::render(rig, &boxes, 4.0, false);

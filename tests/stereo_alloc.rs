@@ -42,6 +42,7 @@ fn the_per_frame_path_does_not_allocate() {
         x: (1.2, 1.5),
         y: (-0.2, 0.2),
         top: 0.3,
+        plain: false,
     }];
     let (l, _, _) = common::render(&rig, &boxes, 5.0, false);
     let (r, _, _) = common::render(&rig, &boxes, 5.0, true);

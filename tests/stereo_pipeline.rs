@@ -76,6 +76,7 @@ fn a_box_ahead() {
         x: (1.2, 1.6),
         y: (-0.2, 0.2),
         top: 0.35,
+        plain: false,
     }];
     let r = run(&rig, &rig, &boxes, 6.0);
     println!(
@@ -102,11 +103,13 @@ fn boxes_left_and_right_with_a_real_mount_that_differs_from_the_nominal_one() {
             x: (1.0, 1.3),
             y: (0.25, 0.6),
             top: 0.5,
+            plain: false,
         },
         SceneBox {
             x: (1.5, 1.8),
             y: (-0.7, -0.3),
             top: 0.3,
+            plain: false,
         },
     ];
     let r = run(&real, &nominal, &boxes, 5.0);
@@ -132,6 +135,7 @@ fn a_tall_obstacle_inside_the_blind_zone_is_not_missed() {
         x: (0.6, 0.9),
         y: (-0.3, 0.3),
         top: 0.8,
+        plain: false,
     }];
     let r = run(&rig, &rig, &boxes, 6.0);
     println!(
@@ -141,4 +145,33 @@ fn a_tall_obstacle_inside_the_blind_zone_is_not_missed() {
     let n = r.nearest.expect("seen");
     assert!((0.45..=0.65).contains(&n), "{n}");
     assert!(r.free[3] <= 0.65);
+}
+
+#[test]
+fn a_blank_wall_ahead_is_not_free_space() {
+    // A wall painted one flat grey 1.3 m ahead, across the whole view: it gives no matches at
+    // all, so there is no obstacle to see, only floor that stops being visible at its foot.
+    let rig = Rig::default();
+    let boxes = [SceneBox {
+        x: (1.3, 1.5),
+        y: (-3.0, 3.0),
+        top: 2.5,
+        plain: true,
+    }];
+    let r = run(&rig, &rig, &boxes, 6.0);
+    println!(
+        "free {:?} truth {:?} nearest {:?}",
+        r.free, r.truth, r.nearest
+    );
+    for (i, &f) in r.free.iter().enumerate() {
+        // The +-30 deg corridors' outer halves lie outside the view (see stereo::freespace).
+        let slack = if i == 0 || i == 6 { 0.1 } else { 0.05 };
+        assert!(
+            f <= r.truth[i] + slack,
+            "heading {}: {f} > {}",
+            HEADINGS_DEG[i],
+            r.truth[i]
+        );
+    }
+    assert!(r.nearest.is_some_and(|n| n <= 1.35), "{:?}", r.nearest);
 }

@@ -8,8 +8,19 @@
 //! than `max(min_height_m, 3 sigma)` (sigma: the height noise implied by the disparity noise at
 //! that depth) and below `max_height_m` (what the robot could pass under). Obstacle points are
 //! binned along each corridor in `bin_m` steps; the free distance is the near edge of the first
-//! bin where the count of obstacle points reaches `min_points` (isolated mismatches do not stop
-//! the robot; the result is rounded down, never up).
+//! bin whose count of obstacle points reaches what a small real obstacle would give there
+//! (`min_area_m2` of surface seen at that distance, at least `min_points`): scattered
+//! mismatches do not stop the robot; the result is rounded down to the bin, never up. Only
+//! really matched pixels count (hole-filled ones do not: filling a blank wall from the floor
+//! below it would invent obstacles).
+//!
+//! **Floor evidence.** Free space must be seen, not assumed: the corridor is walked in
+//! `evidence_window_m` stretches, and the first stretch where, in any of six lateral strips,
+//! the camera should see the floor (the nominal rig's floor pixels there, counted once at
+//! construction) but matched less than `min_floor_seen` of them as floor ends the free
+//! distance. A blank wall (no matches at all)
+//! or anything else that hides the floor is thus not taken for open space; a floor too plain to
+//! match gives short, safe distances.
 //!
 //! **What the camera cannot see.** The default rig sees the floor only from about 0.8 m ahead
 //! (its lowest ray, 48.8 deg below the horizon from 0.95 m) and 30.5 deg to each side. Nothing is
@@ -38,10 +49,19 @@ pub struct FreeSpaceParams {
     pub sigma_d: f64,
     /// Bin length along a corridor (m).
     pub bin_m: f64,
-    /// Obstacle points needed in one bin.
+    /// Obstacle points needed in one bin, at least ...
     pub min_points: u32,
+    /// ... and at least the pixels that an obstacle surface of this area (m^2) covers at the
+    /// bin's distance (`min_area_m2 * (fx / distance)^2`): the support a real object has
+    /// grows as it comes closer, scattered mismatches do not.
+    pub min_area_m2: f64,
     /// Farthest distance looked at for the nearest obstacle (m).
     pub range_m: f64,
+    /// Floor evidence: a stretch of corridor the camera should see is free only if at least
+    /// this share of the floor pixels expected there were matched as floor (0 disables) ...
+    pub min_floor_seen: f64,
+    /// ... judged over stretches of this length (m).
+    pub evidence_window_m: f64,
 }
 
 impl Default for FreeSpaceParams {
@@ -49,12 +69,25 @@ impl Default for FreeSpaceParams {
         FreeSpaceParams {
             min_height_m: 0.06,
             max_height_m: 1.4,
-            sigma_d: 0.3,
+            sigma_d: 0.5,
             bin_m: 0.02,
             min_points: 8,
+            min_area_m2: 0.004,
             range_m: 4.0,
+            min_floor_seen: 0.05,
+            evidence_window_m: 0.1,
         }
     }
+}
+
+/// Lateral strips of a corridor for the floor-evidence check.
+const STRIPS: usize = 6;
+
+/// Strip index of a lateral offset within the corridor (`|lateral| <= half width`).
+#[inline]
+fn strip(lateral: f64) -> usize {
+    let t = (lateral / CORRIDOR_WIDTH_M + 0.5) * STRIPS as f64;
+    (t as usize).min(STRIPS - 1)
 }
 
 /// Computes the free distance per heading; histograms allocated once.
@@ -63,8 +96,13 @@ pub struct FreeSpaceEstimator {
     rig: Rig,
     /// Per heading, obstacle points per bin along the corridor.
     hist: Vec<u32>,
-    /// Per heading, whether an obstacle point in the corridor touched the bottom image row.
-    bottom: [bool; 7],
+    /// Per heading, lateral strip and bin: matched floor points.
+    floor: Vec<u32>,
+    /// Per heading, lateral strip and bin: floor pixels the nominal rig sees (fixed at
+    /// construction).
+    expected: Vec<u32>,
+    /// Per heading, obstacle points of the corridor on the bottom image row.
+    bottom: [u32; 7],
     nbins: usize,
     dirs: [(f64, f64); 7],
     visible_from: f64,
@@ -80,10 +118,32 @@ impl FreeSpaceEstimator {
         let visible_from = rig
             .floor_point(rig.intrinsics.cx, rig.height as f64 - 1.0)
             .map_or(0.0, |(x, _)| x);
+        // Where each pixel of the nominal rig sees the floor: the floor the corridors should
+        // show when nothing stands on it.
+        let mut expected = vec![0u32; 7 * STRIPS * nbins];
+        let half = CORRIDOR_WIDTH_M / 2.0;
+        for v in 0..rig.height {
+            for u in 0..rig.width {
+                let Some((x, y)) = rig.floor_point(u as f64, v as f64) else {
+                    continue;
+                };
+                for (i, &(c, s)) in dirs.iter().enumerate() {
+                    let (along, lateral) = (x * c + y * s, -x * s + y * c);
+                    if along > 0.0 && lateral.abs() <= half {
+                        let bin = (along / params.bin_m) as usize;
+                        if bin < nbins {
+                            expected[(i * STRIPS + strip(lateral)) * nbins + bin] += 1;
+                        }
+                    }
+                }
+            }
+        }
         FreeSpaceEstimator {
             nbins,
             hist: vec![0; 7 * nbins],
-            bottom: [false; 7],
+            floor: vec![0; 7 * STRIPS * nbins],
+            expected,
+            bottom: [0; 7],
             dirs,
             visible_from,
             params,
@@ -101,34 +161,57 @@ impl FreeSpaceEstimator {
     }
 
     /// Free distance per heading and the nearest obstacle in the path (`theta = 0`, `None` when
-    /// none within `range_m`) from `disp` and the floor `fit`.
+    /// the corridor is seen free up to `range_m`) from `disp` and the floor `fit`. Both end at
+    /// the first obstacle or at the first stretch without floor evidence, whichever is nearer.
     pub fn compute(&mut self, disp: &FloatMap, fit: &FloorFit) -> (FreeSpace, Option<f32>) {
+        self.compute_masked(disp, None, fit)
+    }
+
+    /// As [`FreeSpaceEstimator::compute`], using only pixels with `matched[i] == 0` (really
+    /// matched, not hole-filled) when `matched` is given.
+    pub fn compute_masked(
+        &mut self,
+        disp: &FloatMap,
+        matched: Option<&[u8]>,
+        fit: &FloorFit,
+    ) -> (FreeSpace, Option<f32>) {
         let p = &self.params;
         let half = CORRIDOR_WIDTH_M / 2.0;
         self.hist.fill(0);
-        self.bottom = [false; 7];
+        self.floor.fill(0);
+        self.bottom = [0; 7];
         let h = disp.height();
         let nb = self.nbins;
         for v in 0..h {
             let row = disp.row(v);
+            let w = row.len();
             for (u, &d) in row.iter().enumerate() {
-                if !(d.is_finite() && d > 0.0) {
+                if !(d.is_finite() && d > 0.0) || matched.is_some_and(|m| m[v * w + u] != 0) {
                     continue;
                 }
                 let (uf, vf, df) = (u as f64, v as f64, d as f64);
                 let dfl = fit.disparity_at(uf, vf);
-                // Quick reject: at or below the floor within tolerance.
-                if df <= dfl {
-                    continue;
-                }
                 let hgt = fit.height_above(uf, vf, df);
                 let thr = p
                     .min_height_m
                     .max(3.0 * fit.height_sigma(dfl, df, p.sigma_d));
-                if hgt <= thr || hgt > p.max_height_m {
+                let is_floor = hgt.abs() <= thr;
+                if !is_floor && (hgt <= thr || hgt > p.max_height_m) {
                     continue;
                 }
                 let q = fit.robot_point(&self.rig, uf, vf, df);
+                if is_floor {
+                    for (i, &(c, s)) in self.dirs.iter().enumerate() {
+                        let (along, lateral) = (q[0] * c + q[1] * s, -q[0] * s + q[1] * c);
+                        if along > 0.0 && lateral.abs() <= half {
+                            let bin = (along / p.bin_m) as usize;
+                            if bin < nb {
+                                self.floor[(i * STRIPS + strip(lateral)) * nb + bin] += 1;
+                            }
+                        }
+                    }
+                    continue;
+                }
                 for (i, &(c, s)) in self.dirs.iter().enumerate() {
                     let along = q[0] * c + q[1] * s;
                     let lateral = -q[0] * s + q[1] * c;
@@ -139,7 +222,7 @@ impl FreeSpaceEstimator {
                     if bin < nb {
                         self.hist[i * nb + bin] += 1;
                         if v + 1 == h {
-                            self.bottom[i] = true;
+                            self.bottom[i] += 1;
                         }
                     }
                 }
@@ -147,17 +230,49 @@ impl FreeSpaceEstimator {
         }
         let mut free = [FREE_CAP_M as f32; 7];
         let mut nearest = None;
+        let fx = self.rig.intrinsics.fx;
+        let need = |b: usize| {
+            let dist = (b as f64 + 0.5) * p.bin_m;
+            (p.min_points as f64).max(p.min_area_m2 * (fx / dist).powi(2))
+        };
+        let win = ((p.evidence_window_m / p.bin_m).round() as usize).max(1);
         for i in 0..7 {
             let bins = &self.hist[i * nb..(i + 1) * nb];
-            if let Some(b) = bins.iter().position(|&n| n >= p.min_points) {
-                let mut dist = b as f64 * p.bin_m;
-                if self.bottom[i] {
-                    dist = dist.min(self.visible_from);
+            // The nearest obstacle bin, up to range_m.
+            let mut stop = nb as f64 * p.bin_m;
+            if let Some(b) = bins
+                .iter()
+                .enumerate()
+                .position(|(b, &n)| n as f64 >= need(b))
+            {
+                stop = b as f64 * p.bin_m;
+                // An obstacle that runs off the bottom of the image (many points on the last
+                // row, not a stray one) may reach nearer, unseen.
+                if self.bottom[i] >= p.min_points {
+                    stop = stop.min(self.visible_from);
                 }
-                free[i] = dist.min(FREE_CAP_M) as f32;
-                if HEADINGS_DEG[i] == 0 {
-                    nearest = Some(dist as f32);
+            }
+            // Floor evidence: the first stretch before it that should show floor but does not
+            // (a blank wall, a drop, a covered lens) ends the known free space.
+            if p.min_floor_seen > 0.0 {
+                let limit = ((stop / p.bin_m) as usize).min(nb);
+                'walk: for b in (0..limit).step_by(win) {
+                    // Every lateral strip of the stretch must show its floor: the corridor's
+                    // edge meets a wall before its centre line does.
+                    for k in 0..STRIPS {
+                        let o = (i * STRIPS + k) * nb;
+                        let e: u32 = self.expected[o + b..o + (b + win).min(nb)].iter().sum();
+                        let f: u32 = self.floor[o + b..o + (b + win).min(nb)].iter().sum();
+                        if e >= 10 && (f as f64) < p.min_floor_seen * e as f64 {
+                            stop = stop.min(b as f64 * p.bin_m);
+                            break 'walk;
+                        }
+                    }
                 }
+            }
+            free[i] = stop.min(FREE_CAP_M) as f32;
+            if HEADINGS_DEG[i] == 0 && stop < p.range_m {
+                nearest = Some(stop as f32);
             }
         }
         (free, nearest)
@@ -247,5 +362,40 @@ mod tests {
             "{nearest:?}"
         );
         assert!(free[3] <= 0.6);
+    }
+
+    #[test]
+    fn floor_that_is_not_seen_is_not_free() {
+        let rig = Rig::default();
+        let mut fs = FreeSpaceEstimator::new(&rig, FreeSpaceParams::default());
+        // Perfect floor disparity, but nothing at all beyond 1.3 m (rows above that distance
+        // unmatched, as in front of a blank wall).
+        let mut disp = scene(&rig, &[]);
+        for v in 0..rig.height as usize {
+            if rig
+                .floor_point(rig.intrinsics.cx, v as f64)
+                .is_none_or(|(x, _)| x > 1.3)
+            {
+                disp.row_mut(v).fill(f32::INFINITY);
+            }
+        }
+        let (free, nearest) = fs.compute(&disp, &FloorFit::nominal(&rig));
+        assert!(
+            free[1..6].iter().all(|&f| (1.1..=1.3).contains(&f)),
+            "{free:?}"
+        );
+        // +-30 deg corridors are half outside the view; their visible half reaches 1.3 m a
+        // little farther out.
+        assert!(free[0] <= 1.45 && free[6] <= 1.45, "{free:?}");
+        assert!(nearest.is_some_and(|n| n <= 1.3));
+        // With the check disabled the missing floor would count as free.
+        let mut off = FreeSpaceEstimator::new(
+            &rig,
+            FreeSpaceParams {
+                min_floor_seen: 0.0,
+                ..Default::default()
+            },
+        );
+        assert_eq!(off.compute(&disp, &FloorFit::nominal(&rig)).0, [2.0; 7]);
     }
 }

@@ -129,7 +129,9 @@ impl StereoPipeline {
         self.matcher.compute(left, right, &mut self.disparity)?;
         self.fit = self.fitter.fit(&self.disparity, self.matcher.kinds());
         self.fitter.mask(&self.fit, &self.disparity, &mut self.mask);
-        (self.free_space, self.nearest) = self.free.compute(&self.disparity, &self.fit);
+        (self.free_space, self.nearest) =
+            self.free
+                .compute_masked(&self.disparity, Some(self.matcher.kinds()), &self.fit);
         let n = (self.rig.width * self.rig.height) as f32;
         Ok(StereoOutput {
             disparity: &self.disparity,
@@ -139,6 +141,12 @@ impl StereoPipeline {
             nearest_obstacle_m: self.nearest,
             matched_fraction: self.matcher.matched_pixels() as f32 / n,
         })
+    }
+
+    /// Per pixel of the last frame: 0 where the disparity is a real match, otherwise why there
+    /// was none ([`super::sgm::Invalid`]; hole filling may still have given it a value).
+    pub fn match_kinds(&self) -> &[u8] {
+        self.matcher.kinds()
     }
 
     /// Depth (m along the optical axis) of the last disparity map into `out` (`inf` = none).

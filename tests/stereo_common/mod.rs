@@ -166,6 +166,8 @@ pub struct SceneBox {
     pub x: (f64, f64),
     pub y: (f64, f64),
     pub top: f64,
+    /// Painted one flat grey (no texture at all), instead of textured.
+    pub plain: bool,
 }
 
 /// Ray-casts the floor (z = 0) and boxes for the left (`right = false`) or right camera of
@@ -242,7 +244,12 @@ pub fn render(
                         1 => (p[0], p[2]),
                         _ => (p[0], p[1]),
                     };
-                    best = (t0, tex(a, c, 100 + 10 * bi as u64 + hit_axis as u64));
+                    let shade = if b.plain {
+                        0.7 - 0.1 * hit_axis as f64
+                    } else {
+                        tex(a, c, 100 + 10 * bi as u64 + hit_axis as u64)
+                    };
+                    best = (t0, shade);
                     on_floor = false;
                 }
             }
