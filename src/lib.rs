@@ -20,7 +20,7 @@
 //! and in the simulator:
 //!
 //! 1. **capture** ([`source`]): a [`source::FrameSource`] yields synchronised stereo pairs: the
-//!    V4L2 camera pair on the Pi (`capture`, behind the `v4l` feature), a recorded session
+//!    V4L2 camera pair on the Pi ([`capture`], V4L2 behind the `v4l` feature), a recorded session
 //!    ([`session`]), or the simulator ([`sim`]).
 //! 2. **rectify** ([`calib`]): undistort and rectify both eyes with lookup tables built once from
 //!    an OpenCV calibration file, so that matching points lie on the same row.
@@ -29,7 +29,7 @@
 //!    asked for ([`stereo::pipeline::StereoPipeline`]).
 //! 4. **segment** (`segment`): a small int8 network (tract) segments the free floor from the left
 //!    image alone.
-//! 5. **classify** (`classify`): the thesis's PanoNavi-style CNN classifies the floor mask into
+//! 5. **classify** ([`classify`]): the thesis's PanoNavi-style CNN classifies the floor mask into
 //!    Left / Straight / Right / Blocked.
 //! 6. **decide** (`decide`): fuses the classifier's probabilities with stereo free space,
 //!    applies safety rules (stop for near obstacles) and hysteresis, and gives a move with its
@@ -38,14 +38,29 @@
 //!    truncated HMAC-SHA256 and sent over UDP; the robot side executes each command at most once
 //!    and stops on its own when the agent goes quiet.
 //!
+//! Models run through one tract helper, [`nn`] (load and optimise once, reuse the state);
+//! [`eval`] scores any pipeline on labelled data (`navcam eval --pipeline NAME`).
+//!
 //! Shared vocabulary: [`image`] (pixel buffers), [`rig`] (camera geometry and frames), [`nav`]
 //! (headings, free distance, labels), [`clock`] (time as an input).
 
 pub mod calib;
+pub mod capture;
+pub mod classify;
 pub mod clock;
+pub mod config;
+pub mod dataset;
+pub mod decide;
+pub mod doctor;
+pub mod eval;
 pub mod image;
 pub mod imageio;
+pub mod link;
 pub mod nav;
+pub mod nn;
 pub mod rig;
+pub mod session;
+pub mod sim;
 pub mod source;
 pub mod stereo;
+pub mod wire;
