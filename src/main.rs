@@ -15,6 +15,8 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Disparity of a stereo pair (SGM or SAD), written as Middlebury PFM.
+    Disparity(cli::disparity::Args),
     /// Classify floor masks into Left / Straight / Right / Blocked.
     Classify(cli::classify::Args),
     /// Score a pipeline on labelled class folders (accuracy, recall, confusion matrix).
@@ -50,6 +52,7 @@ fn main() -> std::process::ExitCode {
         .init();
     let cli = Cli::parse();
     let result: anyhow::Result<std::process::ExitCode> = match cli.command {
+        Command::Disparity(args) => cli::disparity::run(args),
         Command::Classify(args) => cli::classify::run(args),
         Command::Eval(args) => cli::eval::run(args),
         Command::Config(a) => cli::config::run(a),

@@ -4,6 +4,7 @@ pub mod capture;
 pub mod classify;
 pub mod config;
 pub mod dataset;
+pub mod disparity;
 pub mod doctor;
 pub mod eval;
 pub mod keygen;
