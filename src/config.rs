@@ -4,6 +4,7 @@
 //! [`Config::default`] and mentions every field.
 
 use crate::capture::CaptureConfig;
+use crate::agent::settings::{AgentSection, LinkSection, StereoSection};
 use crate::decide::DecideConfig;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -37,6 +38,12 @@ pub struct Config {
     pub capture: CaptureConfig,
     /// Model files.
     pub models: ModelsConfig,
+    /// The agent's run loop (`navcam run`, `navcam demo`).
+    pub agent: AgentSection,
+    /// The stereo matcher.
+    pub stereo: StereoSection,
+    /// The command link to the robot.
+    pub link: LinkSection,
 }
 
 /// The `[models]` section: where the model files are.
@@ -82,7 +89,10 @@ impl Config {
     /// Checks every section's ranges.
     pub fn validate(&self) -> Result<(), String> {
         self.decide.validate()?;
-        self.capture.validate()
+        self.capture.validate()?;
+        self.agent.validate()?;
+        self.stereo.validate()?;
+        self.link.validate()
     }
 }
 

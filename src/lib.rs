@@ -44,6 +44,7 @@
 //! Shared vocabulary: [`image`] (pixel buffers), [`rig`] (camera geometry and frames), [`nav`]
 //! (headings, free distance, labels), [`clock`] (time as an input).
 
+pub mod agent;
 pub mod calib;
 pub mod capture;
 pub mod classify;
@@ -51,6 +52,7 @@ pub mod clock;
 pub mod config;
 pub mod dataset;
 pub mod decide;
+pub mod draw;
 pub mod doctor;
 pub mod eval;
 pub mod image;

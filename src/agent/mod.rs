@@ -14,3 +14,4 @@ pub mod feed;
 pub mod health;
 pub mod perceive;
 pub mod run;
+pub mod settings;

@@ -337,7 +337,7 @@ impl<L: CommandLink> Agent<L> {
     }
 
     /// Processes one pair that arrived at `received_us` (agent clock).
-    pub fn on_frame(&mut self, frame: &StereoFrame, received_us: u64) -> FrameEvent<'_> {
+    pub fn on_frame<'a>(&'a mut self, frame: &'a StereoFrame, received_us: u64) -> FrameEvent<'a> {
         let t0 = std::time::Instant::now();
         self.service_link();
         self.stats.frames += 1;
@@ -379,9 +379,6 @@ impl<L: CommandLink> Agent<L> {
                 }
             }
         };
-        if sent.is_none() && matches!(self.in_flight, Some(Command::Stop)) && decision.is_stop() {
-            // Report the stop that is on its way.
-        }
         if decision.is_stop() {
             self.stats.decisions_stop += 1;
         } else {

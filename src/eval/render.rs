@@ -5,7 +5,8 @@
 
 use super::Confusion;
 use crate::image::Rgb;
-use font8x8::{BASIC_FONTS, UnicodeFonts};
+pub use crate::draw::draw_text;
+use crate::draw::{fill_rect, text_width};
 
 const CELL: usize = 140;
 const SCALE: usize = 2;
@@ -17,45 +18,6 @@ const PAD: usize = GLYPH;
 const WHITE: [u8; 3] = [255, 255, 255];
 const BLACK: [u8; 3] = [0, 0, 0];
 const GRID: [u8; 3] = [90, 90, 90];
-
-/// Width in pixels of `text` at scale `scale`.
-fn text_width(text: &str, scale: usize) -> usize {
-    text.chars().count() * 8 * scale
-}
-
-/// Draws `text` with its top-left corner at `(x, y)`, clipped to the image.
-pub fn draw_text(img: &mut Rgb, x: usize, y: usize, text: &str, scale: usize, colour: [u8; 3]) {
-    let (w, h) = img.size();
-    for (k, ch) in text.chars().enumerate() {
-        let glyph = BASIC_FONTS.get(ch).or_else(|| BASIC_FONTS.get('?'));
-        let Some(rows) = glyph else { continue };
-        let gx = x + k * 8 * scale;
-        for (r, bits) in rows.iter().enumerate() {
-            for c in 0..8 {
-                if bits & (1 << c) == 0 {
-                    continue;
-                }
-                for dy in 0..scale {
-                    for dx in 0..scale {
-                        let (px, py) = (gx + c * scale + dx, y + r * scale + dy);
-                        if px < w && py < h {
-                            img.set(px, py, colour);
-                        }
-                    }
-                }
-            }
-        }
-    }
-}
-
-fn fill_rect(img: &mut Rgb, x0: usize, y0: usize, w: usize, h: usize, colour: [u8; 3]) {
-    let (iw, ih) = img.size();
-    for y in y0..(y0 + h).min(ih) {
-        for x in x0..(x0 + w).min(iw) {
-            img.set(x, y, colour);
-        }
-    }
-}
 
 /// Colour of a cell holding fraction `t` (0..1) of its row: white to dark blue, like the
 /// "Blues" map of the thesis's figures.

@@ -119,6 +119,16 @@ impl StereoPipeline {
         &self.rig
     }
 
+    /// The last frame's hole-filled disparity.
+    pub fn disparity(&self) -> &FloatMap {
+        &self.disparity
+    }
+
+    /// The last frame's stereo floor mask (255 floor).
+    pub fn floor_mask(&self) -> &Gray {
+        &self.mask
+    }
+
     /// Distance (m) from which the camera sees the floor ahead; nearer floor is the blind zone.
     pub fn visible_from_m(&self) -> f64 {
         self.free.visible_from_m()
