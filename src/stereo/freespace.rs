@@ -20,7 +20,9 @@
 //! construction) but matched less than `min_floor_seen` of them as floor ends the free
 //! distance. A blank wall (no matches at all)
 //! or anything else that hides the floor is thus not taken for open space; a floor too plain to
-//! match gives short, safe distances.
+//! match gives short, safe distances. When not even the nearest floor the camera can see (at
+//! the blind zone's edge) shows up, an obstacle may stand anywhere in the blind zone in front of
+//! it, and the free distance is 0: the robot has to turn or look again.
 //!
 //! **What the camera cannot see.** The default rig sees the floor only from about 0.8 m ahead
 //! (its lowest ray, 48.8 deg below the horizon from 0.95 m) and 30.5 deg to each side. Nothing is
@@ -256,17 +258,29 @@ impl FreeSpaceEstimator {
             // (a blank wall, a drop, a covered lens) ends the known free space.
             if p.min_floor_seen > 0.0 {
                 let limit = ((stop / p.bin_m) as usize).min(nb);
+                let mut first = true;
                 'walk: for b in (0..limit).step_by(win) {
                     // Every lateral strip of the stretch must show its floor: the corridor's
                     // edge meets a wall before its centre line does.
+                    let mut checked = false;
                     for k in 0..STRIPS {
                         let o = (i * STRIPS + k) * nb;
                         let e: u32 = self.expected[o + b..o + (b + win).min(nb)].iter().sum();
                         let f: u32 = self.floor[o + b..o + (b + win).min(nb)].iter().sum();
-                        if e >= 10 && (f as f64) < p.min_floor_seen * e as f64 {
-                            stop = stop.min(b as f64 * p.bin_m);
+                        if e < 10 {
+                            continue;
+                        }
+                        checked = true;
+                        if (f as f64) < p.min_floor_seen * e as f64 {
+                            // Not even the nearest visible floor is seen: something may stand
+                            // anywhere in the blind zone before it, so nothing is known free.
+                            let at = if first { 0.0 } else { b as f64 * p.bin_m };
+                            stop = stop.min(at);
                             break 'walk;
                         }
+                    }
+                    if checked {
+                        first = false;
                     }
                 }
             }
@@ -397,5 +411,17 @@ mod tests {
             },
         );
         assert_eq!(off.compute(&disp, &FloorFit::nominal(&rig)).0, [2.0; 7]);
+    }
+
+    #[test]
+    fn nothing_seen_means_nothing_is_free() {
+        // No disparity at all (a blank wall filling the view, a covered lens): an obstacle
+        // could stand anywhere up to the nearest visible floor, so no heading is free.
+        let rig = Rig::default();
+        let mut fs = FreeSpaceEstimator::new(&rig, FreeSpaceParams::default());
+        let disp = FloatMap::filled(rig.width as usize, rig.height as usize, f32::INFINITY);
+        let (free, nearest) = fs.compute(&disp, &FloorFit::nominal(&rig));
+        assert_eq!(free, [0.0; 7]);
+        assert_eq!(nearest, Some(0.0));
     }
 }
