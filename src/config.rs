@@ -3,8 +3,8 @@
 //! file that is the single source of the documentation; a test checks that it parses to exactly
 //! [`Config::default`] and mentions every field.
 
-use crate::capture::CaptureConfig;
 use crate::agent::settings::{AgentSection, LinkSection, StereoSection};
+use crate::capture::CaptureConfig;
 use crate::decide::DecideConfig;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};

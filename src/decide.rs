@@ -119,10 +119,15 @@ impl DecideConfig {
 /// What stereo says about the space ahead.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct StereoView {
-    /// Free distance per heading, metres (see [`crate::nav`]).
+    /// Free distance per heading up to an obstacle stereo **saw**, metres (see
+    /// [`crate::nav`]). Used beside the classifier: stereo vetoes what it sees, and floor too
+    /// plain to match is left to the classifier.
     pub free: FreeSpace,
-    /// Nearest obstacle in the straight-ahead path, metres, if any was seen.
+    /// Nearest seen obstacle in the straight-ahead path, metres, if any.
     pub nearest_m: Option<f32>,
+    /// Free distance per heading over which the floor itself was also seen (at most `free`):
+    /// what stereo alone can vouch for, used when there is no classifier.
+    pub seen_free: FreeSpace,
 }
 
 /// One frame's perception, as the decider sees it.
@@ -347,8 +352,15 @@ impl Decider {
             }
         }
         if let Some(s) = &p.stereo {
-            if s.free.iter().all(|&f| f < stop_d) {
-                let turn = freest_turn(Some(&s.free), probs.as_ref());
+            // Alone, stereo must also have seen the floor; beside the classifier, only seen
+            // obstacles block.
+            let free = if probs.is_some() {
+                &s.free
+            } else {
+                &s.seen_free
+            };
+            if free.iter().all(|&f| f < stop_d) {
+                let turn = freest_turn(Some(free), probs.as_ref());
                 self.reset();
                 return stop(Some(turn), Reason::StereoBlocked);
             }
@@ -358,7 +370,7 @@ impl Decider {
         let Some(q) = probs else {
             // Stereo only: go the freest way.
             let s = p.stereo.expect("checked above");
-            return self.stereo_only(&s.free);
+            return self.stereo_only(&s.seen_free);
         };
         if self.history.len() >= cfg.smoothing {
             self.history.pop_front();
@@ -560,6 +572,7 @@ mod tests {
         Some(StereoView {
             free,
             nearest_m: Some(free[3]).filter(|&d| d < FREE_CAP_M as f32),
+            seen_free: free,
         })
     }
     fn decider() -> Decider {
@@ -650,6 +663,7 @@ mod tests {
             stereo: Some(StereoView {
                 free: [0.2; 7],
                 nearest_m: None,
+                seen_free: [0.2; 7],
             }),
         });
         assert!(d.is_stop());
@@ -716,6 +730,7 @@ mod tests {
         let free = Some(StereoView {
             free: [2.0; 7],
             nearest_m: None,
+            seen_free: [2.0; 7],
         });
         for _ in 0..3 {
             let d = dec.decide(&Perception {
@@ -748,8 +763,18 @@ mod tests {
             probs: probs(0.3, 0.32, 0.34, 0.04),
             stereo: None,
         };
-        assert_eq!(dec.decide(&unsure).action, Action::Stop { then_turn_deg: None });
-        assert_eq!(dec.decide(&unsure).action, Action::Stop { then_turn_deg: None });
+        assert_eq!(
+            dec.decide(&unsure).action,
+            Action::Stop {
+                then_turn_deg: None
+            }
+        );
+        assert_eq!(
+            dec.decide(&unsure).action,
+            Action::Stop {
+                then_turn_deg: None
+            }
+        );
         // The third stop in a row turns (towards the likelier side: right).
         assert_eq!(
             dec.decide(&unsure).action,
@@ -757,7 +782,12 @@ mod tests {
                 then_turn_deg: Some(-30)
             }
         );
-        assert_eq!(dec.decide(&unsure).action, Action::Stop { then_turn_deg: None });
+        assert_eq!(
+            dec.decide(&unsure).action,
+            Action::Stop {
+                then_turn_deg: None
+            }
+        );
     }
 
     #[test]
@@ -776,7 +806,10 @@ mod tests {
             action: Action::Stop { then_turn_deg: t },
             reason,
         };
-        assert_eq!(st(Some(30), Reason::ObstacleAhead { distance_m: 0.3 }).label(), Label::Left);
+        assert_eq!(
+            st(Some(30), Reason::ObstacleAhead { distance_m: 0.3 }).label(),
+            Label::Left
+        );
         assert_eq!(
             st(Some(30), Reason::ClassifiedBlocked { prob: 0.9 }).label(),
             Label::Blocked

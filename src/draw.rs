@@ -125,7 +125,7 @@ mod tests {
     fn text_and_shapes_draw_inside_the_image() {
         let mut img = Rgb::new(64, 32);
         draw_text(&mut img, 2, 2, "Hi", 1, [255, 0, 0]);
-        assert!(img.data().iter().any(|p| *p == [255, 0, 0]));
+        assert!(img.data().contains(&[255, 0, 0]));
         // Clipping: nothing panics off the edges.
         draw_text(&mut img, 60, 30, "clipped", 2, [1, 2, 3]);
         draw_line(&mut img, (-10.0, -10.0), (100.0, 50.0), 3.0, [0, 255, 0]);

@@ -45,6 +45,7 @@
 //! (headings, free distance, labels), [`clock`] (time as an input).
 
 pub mod agent;
+pub mod alloc_count;
 pub mod calib;
 pub mod capture;
 pub mod classify;
@@ -52,8 +53,8 @@ pub mod clock;
 pub mod config;
 pub mod dataset;
 pub mod decide;
-pub mod draw;
 pub mod doctor;
+pub mod draw;
 pub mod eval;
 pub mod image;
 pub mod imageio;

@@ -37,7 +37,17 @@ enum Command {
     Dataset(cli::dataset::Args),
     /// The simulator: datasets, recorded walks, closed-loop driving, benchmark.
     Sim(cli::sim::Args),
+    /// Run the agent: cameras (or a recording) -> perception -> decision -> Pepper.
+    Run(cli::run::Args),
+    /// The whole agent on a bundled recording with a simulated robot; writes a report.
+    Demo(cli::demo::Args),
+    /// Per-stage latency, frames per second, allocations per frame and peak memory.
+    Bench(cli::bench::Args),
 }
+
+/// Counts allocations for `navcam bench` (one relaxed atomic add per allocation).
+#[global_allocator]
+static ALLOC: navcam::alloc_count::CountingAlloc = navcam::alloc_count::CountingAlloc;
 
 fn main() -> std::process::ExitCode {
     // Die quietly on a closed pipe (`navcam ... | head`) like other Unix tools, instead of
@@ -63,6 +73,9 @@ fn main() -> std::process::ExitCode {
         Command::Capture(args) => cli::capture::run(args),
         Command::Dataset(args) => cli::dataset::run(args),
         Command::Sim(a) => cli::sim::run(a),
+        Command::Run(a) => cli::run::run_cmd(a),
+        Command::Demo(a) => cli::demo::run(a),
+        Command::Bench(a) => cli::bench::run(a),
     };
     match result {
         Ok(code) => code,

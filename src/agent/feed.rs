@@ -171,9 +171,7 @@ impl FrameFeed for LatestFeed {
         let (mut slot, _) = self
             .shared
             .cond
-            .wait_timeout_while(slot, timeout, |s| {
-                !s.fresh && s.error.is_none() && !s.ended
-            })
+            .wait_timeout_while(slot, timeout, |s| !s.fresh && s.error.is_none() && !s.ended)
             .unwrap_or_else(|p| p.into_inner());
         if let Some(e) = slot.error.take() {
             return Feed::Error(e);

@@ -10,8 +10,14 @@
 //! - [`feed`]: newest-pair delivery from a live camera thread, or inline replay.
 //! - [`health`]: frozen-camera detection and systemd notification/watchdog.
 
+pub mod build;
 pub mod feed;
 pub mod health;
 pub mod perceive;
+pub mod policy;
+pub mod report;
+pub mod robot;
 pub mod run;
 pub mod settings;
+pub mod sources;
+pub mod view;

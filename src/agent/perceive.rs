@@ -78,6 +78,9 @@ pub struct StageTimings {
     pub stereo: Duration,
     pub segment: Duration,
     pub classify: Duration,
+    /// Allocations made while the networks ran (segmenter + classifier: tract's share), where
+    /// the counting allocator ([`crate::alloc_count`]) is installed.
+    pub model_allocs: u64,
 }
 
 impl StageTimings {
@@ -94,6 +97,7 @@ pub struct Perceiver {
     segmenter: Option<Box<dyn FloorSegmenter>>,
     classifier: Option<Classifier>,
     mask_source: MaskSource,
+    max_disp: usize,
     // Buffers.
     gray_raw: (Gray, Gray),
     gray: (Gray, Gray),
@@ -135,6 +139,7 @@ impl Perceiver {
                 )));
             }
         }
+        let max_disp = stereo.matcher.num_disp;
         let stereo =
             StereoPipeline::new(rig, stereo).map_err(|e| PerceiveError::Stereo(e.to_string()))?;
         Ok(Perceiver {
@@ -144,6 +149,7 @@ impl Perceiver {
             segmenter,
             classifier,
             mask_source,
+            max_disp,
             gray_raw: (Gray::new(w, h), Gray::new(w, h)),
             gray: (Gray::new(w, h), Gray::new(w, h)),
             seg_mask: Gray::new(w, h),
@@ -161,6 +167,10 @@ impl Perceiver {
     }
     pub fn mask_source(&self) -> MaskSource {
         self.mask_source
+    }
+    /// Disparities the matcher searches (for colouring disparity maps).
+    pub fn max_disp(&self) -> usize {
+        self.max_disp
     }
     pub fn has_classifier(&self) -> bool {
         self.classifier.is_some()
@@ -215,8 +225,9 @@ impl Perceiver {
                 self.matched_fraction = out.matched_fraction;
                 if out.usable() {
                     self.stereo_view = Some(StereoView {
-                        free: out.free_space,
-                        nearest_m: out.nearest_obstacle_m,
+                        free: out.clear_space,
+                        nearest_m: out.nearest_seen_m,
+                        seen_free: out.free_space,
                     });
                     stereo_ok = true;
                 }
@@ -227,6 +238,7 @@ impl Perceiver {
 
         // Floor mask for the classifier.
         let t = std::time::Instant::now();
+        let allocs0 = crate::alloc_count::allocations();
         let mut seg_ok = false;
         if matches!(self.mask_source, MaskSource::Segmenter | MaskSource::Fused) {
             if let Some(seg) = self.segmenter.as_mut() {
@@ -242,6 +254,7 @@ impl Perceiver {
             }
         }
         self.timings.segment = since(t);
+        let mut model_allocs = crate::alloc_count::allocations() - allocs0;
         let stereo_mask = self.stereo.floor_mask();
         let have_mask = match self.mask_source {
             MaskSource::Segmenter => {
@@ -285,6 +298,7 @@ impl Perceiver {
 
         // Classify.
         let t = std::time::Instant::now();
+        let allocs0 = crate::alloc_count::allocations();
         if have_mask {
             if let Some(c) = self.classifier.as_mut() {
                 match c.classify(&self.mask) {
@@ -297,6 +311,8 @@ impl Perceiver {
             self.mask.fill(0);
         }
         self.timings.classify = since(t);
+        model_allocs += crate::alloc_count::allocations() - allocs0;
+        self.timings.model_allocs = model_allocs;
 
         Ok(Perception {
             probs: self.probs,

@@ -11,12 +11,14 @@
 //! The [`CommandLink`] trait is the seam to the robot: [`crate::link::AgentLink`] over UDP on
 //! the Pi and in the demo, scripted links in tests.
 
+use super::feed::{Feed, FrameFeed};
 use super::health::{FreezeDetector, SystemdNotify};
 use super::perceive::{PerceiveError, Perceiver, StageTimings};
-use super::feed::{Feed, FrameFeed};
 use crate::clock::Clock;
 use crate::decide::{Action, Decider, Decision, Fault, Reason};
-use crate::link::{AgentCounters, AgentLink, Command, LinkError, SendOutcome, SendReport, Transport};
+use crate::link::{
+    AgentCounters, AgentLink, Command, LinkError, SendOutcome, SendReport, Transport,
+};
 use crate::nav::MoveCmd;
 use crate::source::{SourceError, StereoFrame};
 use serde::{Deserialize, Serialize};
@@ -40,7 +42,9 @@ impl std::str::FromStr for Mode {
         match s {
             "step" => Ok(Mode::Step),
             "continuous" => Ok(Mode::Continuous),
-            other => Err(format!("unknown mode {other:?} (expected step or continuous)")),
+            other => Err(format!(
+                "unknown mode {other:?} (expected step or continuous)"
+            )),
         }
     }
 }
@@ -343,7 +347,10 @@ impl<L: CommandLink> Agent<L> {
         self.stats.frames += 1;
         let mut sent = None;
         let decision = if self.freeze.check(frame) {
-            log::warn!("camera frozen: the last {} pairs are identical; stopping", self.settings.frozen_frames);
+            log::warn!(
+                "camera frozen: the last {} pairs are identical; stopping",
+                self.settings.frozen_frames
+            );
             self.fault(Fault::CameraFrozen)
         } else {
             match self.perceiver.perceive(frame) {
@@ -385,7 +392,12 @@ impl<L: CommandLink> Agent<L> {
             self.stats.decisions_move += 1;
         }
         self.last_decision = Some(decision);
-        log::debug!("frame {}: {:?} ({})", frame.seq, decision.action, decision.reason);
+        log::debug!(
+            "frame {}: {:?} ({})",
+            frame.seq,
+            decision.action,
+            decision.reason
+        );
         FrameEvent {
             frame,
             timings: self.perceiver.timings(),

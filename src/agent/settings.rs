@@ -140,7 +140,9 @@ impl StereoSection {
         match self.method.as_str() {
             "sgm" => Ok(Method::Sgm),
             "sad" => Ok(Method::Sad),
-            m => Err(format!("stereo.method = {m:?}: expected \"sgm\" or \"sad\"")),
+            m => Err(format!(
+                "stereo.method = {m:?}: expected \"sgm\" or \"sad\""
+            )),
         }
     }
 

@@ -20,7 +20,6 @@ use std::net::{SocketAddr, ToSocketAddrs};
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -85,21 +84,6 @@ pub struct Args {
     /// Free-form description stored in session.toml.
     #[arg(long, default_value = "")]
     description: String,
-}
-
-static STOP: AtomicBool = AtomicBool::new(false);
-
-extern "C" fn on_signal(_: libc::c_int) {
-    STOP.store(true, Ordering::SeqCst);
-}
-
-fn install_signal_handlers() {
-    let handler: extern "C" fn(libc::c_int) = on_signal;
-    // SAFETY: the handler only stores to an atomic, which is async-signal-safe.
-    unsafe {
-        libc::signal(libc::SIGINT, handler as libc::sighandler_t);
-        libc::signal(libc::SIGTERM, handler as libc::sighandler_t);
-    }
 }
 
 /// The source, its truth and what the session should say about it.
@@ -219,7 +203,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     };
     let mut writer = SessionWriter::create(&args.out, &meta, clock.clone())
         .with_context(|| format!("creating session {}", args.out.display()))?;
-    install_signal_handlers();
+    let quit = super::signals::install();
     let opts = RecordOptions {
         step: args.step,
         max_frames: args.frames,
@@ -240,7 +224,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         robot.as_deref_mut().map(|r| r as &mut dyn StepRobot),
         clock.as_ref(),
         &opts,
-        &STOP,
+        quit,
     );
     drop(labels); // restores the terminal before printing
     let summary = summary?;

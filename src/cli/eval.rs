@@ -1,10 +1,10 @@
-//! `navcam eval --data DIR [--pipeline NAME] [--model M] [--confusion-png P]`: scores a pipeline
+//! `navcam eval --data DIR [--pipeline NAME] [--model M] [--config F] [--confusion-png P]`: scores a pipeline
 //! on labelled class folders. Prints accuracy, recall per class and the confusion matrix, writes
 //! the matrix as a PNG on request, and ends with one JSON line (`accuracy`, `per_class_recall`,
 //! `confusion`, `n`).
 
 use anyhow::Context;
-use navcam::classify::DEFAULT_MODEL;
+use navcam::config::Config;
 use navcam::eval::{self, PipelineConfig, PipelineKind, Summary};
 use navcam::nav::Label;
 use std::path::PathBuf;
@@ -16,13 +16,18 @@ pub struct Args {
     /// The class-folder tree to score on.
     #[arg(long)]
     data: PathBuf,
-    /// Which pipeline makes the predictions. `mask-gt`: the classifier on each sample's
-    /// ground-truth floor mask (*.floor.png). The default becomes the whole agent once it exists.
-    #[arg(long, default_value = "mask-gt", value_parser = parse_pipeline)]
+    /// Which pipeline makes the predictions. `agent` (the default): exactly the agent's
+    /// decision on each stereo pair (*.left.png with *.right.png beside it: stereo, floor mask,
+    /// classifier, fusion and safety; a Stop counts as Blocked unless it turns). `mask-gt`: the
+    /// classifier on each sample's ground-truth floor mask (*.floor.png).
+    #[arg(long, default_value = "agent", value_parser = parse_pipeline)]
     pipeline: PipelineKind,
-    /// The direction classifier's model.
-    #[arg(long, default_value = DEFAULT_MODEL)]
-    model: PathBuf,
+    /// The direction classifier's model (default: the config's [models] classifier).
+    #[arg(long)]
+    model: Option<PathBuf>,
+    /// The agent's configuration (decide, stereo, models; see `navcam config --print-defaults`).
+    #[arg(long)]
+    config: Option<PathBuf>,
     /// Write the confusion matrix as a PNG here.
     #[arg(long)]
     confusion_png: Option<PathBuf>,
@@ -37,8 +42,16 @@ fn parse_pipeline(s: &str) -> Result<PipelineKind, String> {
 
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let samples = eval::read_class_folders(&args.data)?;
+    let agent = match &args.config {
+        Some(p) => Config::load(p)?,
+        None => Config::default(),
+    };
     let config = PipelineConfig {
-        classifier_model: args.model.clone(),
+        classifier_model: args
+            .model
+            .clone()
+            .unwrap_or_else(|| agent.models.classifier.clone()),
+        agent,
     };
     let mut pipeline = eval::build(args.pipeline, &config)
         .with_context(|| format!("building pipeline {}", args.pipeline))?;

@@ -1,13 +1,17 @@
 //! Subcommands of the `navcam` binary, one module each.
 
+pub mod bench;
 pub mod capture;
 pub mod classify;
 pub mod config;
 pub mod dataset;
+pub mod demo;
 pub mod disparity;
 pub mod doctor;
 pub mod eval;
 pub mod keygen;
 pub mod robot_sim;
+pub mod run;
 pub mod send;
+pub mod signals;
 pub mod sim;

@@ -119,6 +119,8 @@ enum PolicyKind {
     Oracle,
     /// Random heading, fixed step.
     Random,
+    /// The agent itself: stereo, floor mask, classifier and decide on the rendered pair.
+    Agent,
 }
 
 #[derive(clap::Args)]
@@ -140,6 +142,9 @@ struct DriveArgs {
     /// Render ideal frames (no camera effects).
     #[arg(long)]
     clean: bool,
+    /// `--policy agent`: the agent's configuration (models, stereo, decide).
+    #[arg(long)]
+    config: Option<std::path::PathBuf>,
 }
 
 #[derive(clap::Args)]
@@ -249,6 +254,22 @@ fn run_drive(a: DriveArgs) -> anyhow::Result<ExitCode> {
         moves: a.moves,
         camera_effects: !a.clean,
     };
+    let mut agent_cfg = match &a.config {
+        Some(p) => navcam::config::Config::load(p)?,
+        None => navcam::config::Config::default(),
+    };
+    // Worlds run in parallel: one matcher thread each.
+    agent_cfg.stereo.threads = 1;
+    if matches!(a.policy, PolicyKind::Agent) {
+        // Fail early (and once) on a broken model or config.
+        navcam::agent::build::build(
+            &agent_cfg,
+            &rig,
+            None,
+            navcam::agent::build::Models::IfPresent,
+        )?;
+    }
+    let agent_cfg = &agent_cfg;
     // Worlds run on up to two threads; results are printed in world order.
     let threads = std::thread::available_parallelism()
         .map_or(1, |n| n.get())
@@ -274,6 +295,23 @@ fn run_drive(a: DriveArgs) -> anyhow::Result<ExitCode> {
                             PolicyKind::Oracle => Box::new(OraclePolicy::new(a.step)),
                             PolicyKind::Random => {
                                 Box::new(RandomPolicy::new(mix_seed(seed, 2), a.step))
+                            }
+                            PolicyKind::Agent => {
+                                let built = navcam::agent::build::build(
+                                    agent_cfg,
+                                    &rig,
+                                    None,
+                                    navcam::agent::build::Models::IfPresent,
+                                );
+                                match built {
+                                    Ok((p, d)) => {
+                                        Box::new(navcam::agent::policy::AgentPolicy::new(p, d))
+                                    }
+                                    Err(e) => {
+                                        out.push(Err(e.into()));
+                                        continue;
+                                    }
+                                }
                             }
                         };
                         let r = drive::drive_world(

@@ -48,6 +48,13 @@ pub enum EvalError {
     Image(#[from] ImageIoError),
     #[error(transparent)]
     Classify(#[from] ClassifyError),
+    #[error("building pipeline {pipeline}: {reason}")]
+    Build {
+        pipeline: &'static str,
+        reason: String,
+    },
+    #[error("sample {id}: {reason}")]
+    Sample { id: String, reason: String },
     #[error("unknown pipeline {name:?} (available: {available})")]
     UnknownPipeline { name: String, available: String },
 }
@@ -63,22 +70,28 @@ pub trait Pipeline {
 /// The pipelines `navcam eval` can run.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum PipelineKind {
+    /// The whole agent (stereo + floor mask + classifier + decide) on each sample's stereo pair.
+    Agent,
     /// The direction classifier on each sample's ground-truth floor mask (`*.floor.png`).
     MaskGt,
 }
 
 impl PipelineKind {
     /// Every pipeline, in the order `--help` lists them.
-    pub const ALL: [PipelineKind; 1] = [PipelineKind::MaskGt];
+    pub const ALL: [PipelineKind; 2] = [PipelineKind::Agent, PipelineKind::MaskGt];
 
     pub fn name(self) -> &'static str {
         match self {
+            PipelineKind::Agent => "agent",
             PipelineKind::MaskGt => "mask-gt",
         }
     }
 
     pub fn describe(self) -> &'static str {
         match self {
+            PipelineKind::Agent => {
+                "the agent's decision on the stereo pair (*.left.png + *.right.png)"
+            }
             PipelineKind::MaskGt => "the classifier on the ground-truth floor mask (*.floor.png)",
         }
     }
@@ -112,12 +125,15 @@ impl FromStr for PipelineKind {
 pub struct PipelineConfig {
     /// The direction classifier's ONNX model.
     pub classifier_model: PathBuf,
+    /// The agent's configuration (the `agent` pipeline; its classifier is `classifier_model`).
+    pub agent: crate::config::Config,
 }
 
 impl Default for PipelineConfig {
     fn default() -> Self {
         PipelineConfig {
             classifier_model: PathBuf::from(crate::classify::DEFAULT_MODEL),
+            agent: crate::config::Config::default(),
         }
     }
 }
@@ -125,6 +141,19 @@ impl Default for PipelineConfig {
 /// Builds the pipeline `kind` (loading and optimising its models once).
 pub fn build(kind: PipelineKind, config: &PipelineConfig) -> Result<Box<dyn Pipeline>, EvalError> {
     Ok(match kind {
+        PipelineKind::Agent => {
+            use crate::agent::build::{Models, build};
+            let mut cfg = config.agent.clone();
+            cfg.models.classifier = config.classifier_model.clone();
+            let rig =
+                crate::rig::Rig::default().scaled_to(cfg.capture.out_width, cfg.capture.out_height);
+            let (perceiver, decider) =
+                build(&cfg, &rig, None, Models::IfPresent).map_err(|e| EvalError::Build {
+                    pipeline: "agent",
+                    reason: e.to_string(),
+                })?;
+            Box::new(crate::agent::policy::AgentPipeline::new(perceiver, decider))
+        }
         PipelineKind::MaskGt => Box::new(MaskGt::new(&config.classifier_model)?),
     })
 }

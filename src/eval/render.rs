@@ -4,9 +4,9 @@
 //! bitmap font of the `font8x8` crate (MIT), scaled up.
 
 use super::Confusion;
-use crate::image::Rgb;
 pub use crate::draw::draw_text;
 use crate::draw::{fill_rect, text_width};
+use crate::image::Rgb;
 
 const CELL: usize = 140;
 const SCALE: usize = 2;

@@ -108,6 +108,9 @@ pub struct FreeSpaceEstimator {
     nbins: usize,
     dirs: [(f64, f64); 7],
     visible_from: f64,
+    /// Last result without the floor-evidence limit: distance to a seen obstacle only.
+    clear: FreeSpace,
+    nearest_seen: Option<f32>,
 }
 
 impl FreeSpaceEstimator {
@@ -148,6 +151,8 @@ impl FreeSpaceEstimator {
             bottom: [0; 7],
             dirs,
             visible_from,
+            clear: [FREE_CAP_M as f32; 7],
+            nearest_seen: None,
             params,
             rig: rig.clone(),
         }
@@ -160,6 +165,14 @@ impl FreeSpaceEstimator {
     /// Distance ahead (m) from which the nominal rig sees the floor on its optical axis.
     pub fn visible_from_m(&self) -> f64 {
         self.visible_from
+    }
+
+    /// The last [`FreeSpaceEstimator::compute`]'s free distance per heading counting only
+    /// **seen obstacles** (no floor-evidence limit), and the nearest seen obstacle in the path.
+    /// A floor too plain to match shortens the evidence-based free space but not this: the
+    /// decision stage stops for what stereo sees and leaves unseen floor to the classifier.
+    pub fn seen_obstacles(&self) -> (FreeSpace, Option<f32>) {
+        (self.clear, self.nearest_seen)
     }
 
     /// Free distance per heading and the nearest obstacle in the path (`theta = 0`, `None` when
@@ -232,6 +245,7 @@ impl FreeSpaceEstimator {
         }
         let mut free = [FREE_CAP_M as f32; 7];
         let mut nearest = None;
+        self.nearest_seen = None;
         let fx = self.rig.intrinsics.fx;
         let need = |b: usize| {
             let dist = (b as f64 + 0.5) * p.bin_m;
@@ -253,6 +267,10 @@ impl FreeSpaceEstimator {
                 if self.bottom[i] >= p.min_points {
                     stop = stop.min(self.visible_from);
                 }
+            }
+            self.clear[i] = stop.min(FREE_CAP_M) as f32;
+            if HEADINGS_DEG[i] == 0 && stop < p.range_m {
+                self.nearest_seen = Some(stop as f32);
             }
             // Floor evidence: the first stretch before it that should show floor but does not
             // (a blank wall, a drop, a covered lens) ends the known free space.

@@ -17,7 +17,8 @@
 //! }
 //! ```
 //!
-//! For `decide`: `StereoView { free: out.free_space, nearest_m: out.nearest_obstacle_m }` when
+//! For `decide`: `StereoView { free: out.clear_space, nearest_m: out.nearest_seen_m,
+//! seen_free: out.free_space }` when
 //! `out.usable()`, else no stereo view. Nearer than [`StereoPipeline::visible_from_m`] the floor
 //! itself is not seen (see [`super::freespace`]).
 //!
@@ -62,8 +63,14 @@ pub struct StereoOutput<'a> {
     pub floor: FloorFit,
     /// Free distance per heading (m), in [`crate::nav::HEADINGS_DEG`] order.
     pub free_space: FreeSpace,
-    /// Nearest obstacle in the robot's path (`theta = 0` corridor), if one is seen.
+    /// Nearest obstacle in the robot's path (`theta = 0` corridor), if one is seen, or where
+    /// the floor evidence ends (conservative, like `free_space`).
     pub nearest_obstacle_m: Option<f32>,
+    /// Free distance per heading up to a **seen** obstacle only (no floor-evidence limit; see
+    /// [`FreeSpaceEstimator::seen_obstacles`]).
+    pub clear_space: FreeSpace,
+    /// Nearest seen obstacle in the path.
+    pub nearest_seen_m: Option<f32>,
     /// Share of pixels matched before hole filling.
     pub matched_fraction: f32,
 }
@@ -143,7 +150,10 @@ impl StereoPipeline {
             self.free
                 .compute_masked(&self.disparity, Some(self.matcher.kinds()), &self.fit);
         let n = (self.rig.width * self.rig.height) as f32;
+        let (clear_space, nearest_seen_m) = self.free.seen_obstacles();
         Ok(StereoOutput {
+            clear_space,
+            nearest_seen_m,
             disparity: &self.disparity,
             floor_mask: &self.mask,
             floor: self.fit,
