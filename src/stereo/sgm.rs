@@ -18,10 +18,10 @@
 //! `S` are `u16`. The right census row is stored reversed so that `census_r[x - d]` for
 //! consecutive `d` is a contiguous load.
 //!
-//! Threads: rows are split into bands processed in parallel (std scoped threads). A band also
+//! Threads: rows are split into bands processed in parallel (a rayon pool made once). A band also
 //! runs `BAND_MARGIN` rows above (and, for 8 paths, below) its own, so the vertical paths enter it
 //! warmed up; results near band seams can differ slightly from a single-thread run. Every buffer
-//! is allocated in [`SgmMatcher::new`]; per frame nothing is allocated (except the OS threads).
+//! is allocated in [`SgmMatcher::new`]; per frame nothing is allocated.
 
 use super::census::{Census, CensusWindow};
 use super::simd::{Backend, ByteLanes, Lanes, Scalar};
@@ -143,6 +143,8 @@ pub struct SgmMatcher {
     census_r: Vec<u64>,
     bands: Vec<Band>,
     kind: Vec<u8>,
+    /// Worker threads, made once (`threads > 1`).
+    pool: Option<rayon::ThreadPool>,
 }
 
 impl SgmMatcher {
@@ -178,7 +180,7 @@ impl SgmMatcher {
                 params.census.bits()
             )));
         }
-        let threads = params.threads.clamp(1, 64).min(height.div_ceil(8));
+        let threads = params.threads.clamp(1, MAX_BANDS).min(height.div_ceil(8));
         let backend = match params.backend {
             Some(b) if !b.is_available() => {
                 return Err(StereoError::BadParam(format!(
@@ -251,6 +253,17 @@ impl SgmMatcher {
             census_r: vec![0; width * height],
             bands,
             kind: vec![0; width * height],
+            pool: if threads > 1 {
+                Some(
+                    rayon::ThreadPoolBuilder::new()
+                        .num_threads(threads)
+                        .thread_name(|i| format!("navcam-sgm-{i}"))
+                        .build()
+                        .map_err(|e| StereoError::BadParam(format!("matcher threads: {e}")))?,
+                )
+            } else {
+                None
+            },
         })
     }
 
@@ -314,7 +327,7 @@ impl SgmMatcher {
                         c.transform(right, rows, or);
                     }
                 });
-            run_jobs(threads, jobs);
+            run_jobs(self.pool.as_ref(), jobs);
         }
 
         // Matching, one band per thread; each writes its own rows of `out` and `kind`.
@@ -337,23 +350,44 @@ impl SgmMatcher {
             kind_rows = krest;
             move || run_band(backend, ctx, band, o, k)
         });
-        run_jobs(threads, jobs);
+        run_jobs(self.pool.as_ref(), jobs);
         Ok(())
     }
 }
 
-/// Runs the jobs on scoped threads, or in this thread when `threads == 1` (then nothing is
-/// allocated: no thread, no scope).
-fn run_jobs<F: FnOnce() + Send>(threads: usize, jobs: impl Iterator<Item = F>) {
-    if threads == 1 {
+/// Most bands a matcher splits the rows into.
+const MAX_BANDS: usize = 64;
+
+/// Runs the jobs on the matcher's own thread pool, or in this thread without one. The jobs
+/// are held in a fixed-capacity vector and handed out by nested `rayon::join`s, whose jobs
+/// live on the stack: nothing is allocated per frame.
+fn run_jobs<F: FnOnce() + Send>(pool: Option<&rayon::ThreadPool>, jobs: impl Iterator<Item = F>) {
+    let Some(pool) = pool else {
         jobs.for_each(|job| job());
-    } else {
-        std::thread::scope(|s| {
-            for job in jobs {
-                s.spawn(job);
-            }
-        });
+        return;
+    };
+    let mut all: heapless::Vec<Option<F>, MAX_BANDS> = heapless::Vec::new();
+    for job in jobs {
+        // More bands than the fixed capacity (never with the clamped thread count) run here.
+        if let Err(Some(j)) = all.push(Some(job)) {
+            j()
+        }
     }
+    fn split<F: FnOnce() + Send>(jobs: &mut [Option<F>]) {
+        match jobs.len() {
+            0 => {}
+            1 => {
+                if let Some(j) = jobs[0].take() {
+                    j()
+                }
+            }
+            n => {
+                let (a, b) = jobs.split_at_mut(n / 2);
+                rayon::join(|| split(a), || split(b));
+            }
+        }
+    }
+    pool.install(|| split(&mut all));
 }
 
 fn set_sentinels(v: &mut [u8], width: usize, d: usize, ds: usize) {
