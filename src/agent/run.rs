@@ -283,6 +283,7 @@ impl<L: CommandLink> Agent<L> {
                     r.retries
                 );
                 self.robot = RobotState::Unknown;
+                self.fault(Fault::LinkLost);
             }
             (None, _) => {}
         }
@@ -628,5 +629,286 @@ pub fn run<L: CommandLink>(
         stats: agent.stats,
         link: agent.link.counters(),
         elapsed: start.elapsed(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::agent::perceive::MaskSource;
+    use crate::clock::ManualClock;
+    use crate::decide::{DecideConfig, Decider};
+    use crate::link::{AgentCounters, SendOutcome};
+    use crate::session::{Pace, ReplaySource};
+    use crate::source::FrameSource;
+    use crate::stereo::pipeline::PipelineConfig;
+    use std::path::Path;
+
+    /// A link whose robot answers as scripted: every command is acknowledged with `outcome`
+    /// after `latency_polls` polls.
+    struct Scripted {
+        outcome: SendOutcome,
+        latency_polls: u32,
+        pending: Option<(u64, Command, u32)>,
+        started: Vec<Command>,
+        seq: u64,
+    }
+
+    impl Scripted {
+        fn new(outcome: SendOutcome, latency_polls: u32) -> Self {
+            Scripted {
+                outcome,
+                latency_polls,
+                pending: None,
+                started: Vec::new(),
+                seq: 0,
+            }
+        }
+    }
+
+    impl CommandLink for Scripted {
+        fn start(&mut self, cmd: Command) -> Result<u64, LinkError> {
+            if let Some((seq, Command::Stop, _)) = self.pending {
+                return Err(LinkError::Busy { seq });
+            }
+            if let (Some((seq, _, _)), Command::Move(_)) = (self.pending, cmd) {
+                return Err(LinkError::Busy { seq });
+            }
+            self.seq += 1;
+            self.pending = Some((self.seq, cmd, 0));
+            self.started.push(cmd);
+            Ok(self.seq)
+        }
+        fn poll(&mut self) -> Result<Option<SendReport>, LinkError> {
+            let Some((seq, cmd, polls)) = self.pending else {
+                return Ok(None);
+            };
+            if polls < self.latency_polls {
+                self.pending = Some((seq, cmd, polls + 1));
+                return Ok(None);
+            }
+            self.pending = None;
+            Ok(Some(SendReport {
+                session: 1,
+                seq,
+                outcome: self.outcome,
+                retries: 0,
+                rtt: None,
+                heartbeats: 0,
+            }))
+        }
+        fn wait(&mut self, _max: Duration) -> Result<Option<SendReport>, LinkError> {
+            loop {
+                if self.pending.is_none() {
+                    return Ok(None);
+                }
+                if let Some(r) = self.poll()? {
+                    return Ok(Some(r));
+                }
+            }
+        }
+        fn busy(&self) -> bool {
+            self.pending.is_some()
+        }
+        fn counters(&self) -> AgentCounters {
+            AgentCounters::default()
+        }
+    }
+
+    fn frames(n: usize) -> Vec<StereoFrame> {
+        let clock: Arc<dyn Clock> = Arc::new(ManualClock::new());
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("data/demo-walk");
+        let mut src = ReplaySource::open(&dir, Pace::Fast, clock).unwrap();
+        let (w, h) = (src.rig().width as usize, src.rig().height as usize);
+        (0..n)
+            .map(|_| {
+                let mut f = StereoFrame::with_size(w, h);
+                assert!(src.next_into(&mut f).unwrap());
+                f
+            })
+            .collect()
+    }
+
+    /// An agent on the stereo mask alone; repeated pairs count as frozen after 4 in the
+    /// continuous tests, never in step mode (where the tests reuse one pair on purpose).
+    fn agent(link: Scripted, mode: Mode, clock: Arc<ManualClock>) -> Agent<Scripted> {
+        let rig = crate::rig::Rig::default();
+        let p = Perceiver::new(
+            &rig,
+            PipelineConfig::default(),
+            None,
+            None,
+            None,
+            MaskSource::Stereo,
+        )
+        .unwrap();
+        let d = Decider::new(DecideConfig::default()).unwrap();
+        let settings = AgentSettings {
+            mode,
+            frozen_frames: if mode == Mode::Step { 0 } else { 4 },
+            ..AgentSettings::default()
+        };
+        Agent::new(p, d, link, clock, settings)
+    }
+
+    /// The index of a demo frame on which the stereo-only agent decides to move.
+    fn moving_frame(fs: &[StereoFrame]) -> usize {
+        let clock = Arc::new(ManualClock::new());
+        let mut a = agent(Scripted::new(SendOutcome::Done, 0), Mode::Continuous, clock);
+        (0..fs.len())
+            .find(|&i| matches!(a.on_frame(&fs[i], 0).decision.action, Action::Move(_)))
+            .expect("some demo frame gives a move")
+    }
+
+    #[test]
+    fn step_mode_moves_then_waits_for_the_ack_and_a_fresh_pair() {
+        let fs = frames(10);
+        let k = moving_frame(&fs);
+        let clock = Arc::new(ManualClock::new());
+        clock.advance(Duration::from_secs(1));
+        // The robot takes 3 polls to finish a move.
+        let mut a = agent(
+            Scripted::new(SendOutcome::Done, 3),
+            Mode::Step,
+            clock.clone(),
+        );
+        // First frame: the robot's state is unknown, so a Stop goes first (and is acked).
+        a.on_frame(&fs[k], clock.now_us());
+        a.wait_idle(Duration::from_secs(1));
+        assert_eq!(a.link().started, vec![Command::Stop]);
+        assert_eq!(a.robot_state(), RobotState::Idle);
+        // A pair captured after the settle time: the move starts.
+        clock.advance(Duration::from_millis(300));
+        let ev = a.on_frame(&fs[k], clock.now_us());
+        let Some(Command::Move(m)) = ev.sent else {
+            panic!("no move sent: {:?}", ev.decision);
+        };
+        assert!(m.forward_mm > 0 || m.turn_deg != 0);
+        assert_eq!(a.robot_state(), RobotState::Moving);
+        // While it runs, more frames are perceived but no second move is started.
+        for _ in 0..2 {
+            clock.advance(Duration::from_millis(30));
+            let ev = a.on_frame(&fs[k], clock.now_us());
+            assert!(ev.sent.is_none() || ev.sent == Some(Command::Stop));
+        }
+        assert_eq!(a.link().started.len(), 2);
+        // The Ack arrives; a pair from before the move ended is not used ...
+        a.wait_idle(Duration::from_secs(1));
+        assert_eq!(a.stats().moves_done, 1);
+        assert_eq!(a.robot_state(), RobotState::Idle);
+        let ev = a.on_frame(&fs[k], clock.now_us().saturating_sub(1));
+        assert!(ev.sent.is_none());
+        // ... one captured after it is.
+        clock.advance(Duration::from_millis(300));
+        let ev = a.on_frame(&fs[k], clock.now_us());
+        assert!(matches!(ev.sent, Some(Command::Move(_))));
+    }
+
+    #[test]
+    fn a_broken_frame_stops_the_robot() {
+        let fs = frames(2);
+        let clock = Arc::new(ManualClock::new());
+        let mut a = agent(
+            Scripted::new(SendOutcome::Done, 0),
+            Mode::Continuous,
+            clock.clone(),
+        );
+        let small = StereoFrame::with_size(64, 48);
+        let ev = a.on_frame(&small, clock.now_us());
+        assert_eq!(ev.decision.reason, Reason::Fault(Fault::CorruptFrame));
+        assert!(ev.decision.is_stop());
+        assert_eq!(a.link().started, vec![Command::Stop]);
+        // A camera error does the same.
+        let d = a.on_source_error(&SourceError::Timeout {
+            what: "left".into(),
+            waited_ms: 1000,
+        });
+        assert_eq!(d.reason, Reason::Fault(Fault::CameraLost));
+        assert_eq!(a.stats().faults, 2);
+        let _ = fs;
+    }
+
+    #[test]
+    fn a_frozen_camera_stops_the_robot() {
+        let fs = frames(6);
+        let clock = Arc::new(ManualClock::new());
+        let mut a = agent(
+            Scripted::new(SendOutcome::Done, 0),
+            Mode::Continuous,
+            clock.clone(),
+        );
+        // Changing pairs are fine ...
+        for f in &fs[..4] {
+            clock.advance(Duration::from_millis(66));
+            let d = a.on_frame(f, clock.now_us()).decision;
+            assert_ne!(d.reason, Reason::Fault(Fault::CameraFrozen));
+        }
+        // ... the same pair again and again is a frozen camera.
+        let reasons: Vec<Reason> = (0..5)
+            .map(|_| {
+                clock.advance(Duration::from_millis(66));
+                a.on_frame(&fs[4], clock.now_us()).decision.reason
+            })
+            .collect();
+        assert!(
+            reasons.contains(&Reason::Fault(Fault::CameraFrozen)),
+            "{reasons:?}"
+        );
+    }
+
+    #[test]
+    fn an_unacknowledged_command_is_a_link_fault_and_stops_before_moving_on() {
+        let fs = frames(10);
+        let k = moving_frame(&fs);
+        let clock = Arc::new(ManualClock::new());
+        let mut a = agent(
+            Scripted::new(SendOutcome::NoAck, 0),
+            Mode::Continuous,
+            clock.clone(),
+        );
+        a.on_frame(&fs[k], clock.now_us());
+        a.service_link();
+        assert_eq!(a.stats().no_acks, 1);
+        assert_eq!(
+            a.last_decision().unwrap().reason,
+            Reason::Fault(Fault::LinkLost)
+        );
+        assert_eq!(a.robot_state(), RobotState::Unknown);
+        // Every command keeps getting lost: the agent keeps sending Stop, never a Move.
+        for _ in 0..4 {
+            a.on_frame(&fs[k], clock.now_us());
+            a.service_link();
+        }
+        assert!(
+            a.link().started.iter().all(|c| *c == Command::Stop),
+            "{:?}",
+            a.link().started
+        );
+    }
+
+    #[test]
+    fn operator_stop_holds_until_resume() {
+        let fs = frames(10);
+        let k = moving_frame(&fs);
+        let clock = Arc::new(ManualClock::new());
+        let mut a = agent(
+            Scripted::new(SendOutcome::Done, 0),
+            Mode::Continuous,
+            clock.clone(),
+        );
+        a.pause();
+        for _ in 0..3 {
+            let ev = a.on_frame(&fs[k], clock.now_us());
+            assert_eq!(ev.decision.reason, Reason::Fault(Fault::Operator));
+        }
+        assert!(a.link().started.iter().all(|c| *c == Command::Stop));
+        a.resume();
+        a.service_link();
+        let ev = a.on_frame(&fs[k], clock.now_us());
+        assert!(
+            matches!(ev.sent, Some(Command::Move(_))),
+            "{:?}",
+            ev.decision
+        );
     }
 }
