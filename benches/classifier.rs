@@ -1,18 +1,22 @@
 //! Classifier benchmark (`cargo bench --bench classifier [-- --int8 M --float M --data DIR
-//! --iters N]`): single-thread tract latency of the int8 and the float model (preprocessing of a
-//! 320x240 mask included and also shown alone), and the int8-vs-float label agreement on a
-//! class-folder data set. Prints a table and ends with one JSON line. Defaults: the committed
-//! stand-in models and masks under tests/data (a stand-in, not the product model).
+//! --iters N --profile]`): single-thread tract latency of the int8 and the float model
+//! (preprocessing of a 320x240 mask included and also shown alone), and the int8-vs-float label
+//! agreement on a class-folder data set. Prints a table and ends with one JSON line. Defaults: the
+//! committed product models (`models/classifier_{int8,float}.onnx`) and the held-out sim masks
+//! under `tests/data/classify/sim`. `--profile` also prints where the time goes: the optimised
+//! graph's nodes with their median time per run, slowest first.
 //!
 //! tract runs single-threaded unless a multithread executor is configured, which navcam never
 //! does; the numbers are therefore one core's.
 
-use navcam::classify::{Classifier, preprocess, top_label};
+use navcam::classify::{Classifier, INPUT_SHAPE, preprocess, top_label};
 use navcam::eval::read_class_folders;
 use navcam::image::Gray;
 use navcam::imageio::read_gray;
 use std::path::PathBuf;
 use std::time::Instant;
+use tract_onnx::prelude::*;
+use tract_onnx::tract_core::plan::eval;
 
 struct Stats {
     median_us: f64,
@@ -47,10 +51,11 @@ fn time<F: FnMut()>(iters: usize, mut f: F) -> Stats {
 
 fn main() {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
-    let mut int8 = root.join("tests/data/models/classifier_standin_int8.onnx");
-    let mut float = root.join("tests/data/models/classifier_standin_float.onnx");
-    let mut data = root.join("tests/data/classify/standin");
+    let mut int8 = root.join("models/classifier_int8.onnx");
+    let mut float = root.join("models/classifier_float.onnx");
+    let mut data = root.join("tests/data/classify/sim");
     let mut iters = 1000usize;
+    let mut profile = false;
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
         match a.as_str() {
@@ -58,6 +63,7 @@ fn main() {
             "--float" => float = args.next().expect("--float PATH").into(),
             "--data" => data = args.next().expect("--data DIR").into(),
             "--iters" => iters = args.next().expect("--iters N").parse().expect("a number"),
+            "--profile" => profile = true,
             _ => {} // `cargo bench` passes --bench
         }
     }
@@ -124,6 +130,13 @@ fn main() {
         100.0 * ok8 as f64 / n as f64,
         100.0 * okf as f64 / n as f64
     );
+    if profile {
+        let input = Tensor::from_shape(&INPUT_SHAPE, &vec![0.5f32; INPUT_SHAPE.iter().product()])
+            .expect("input tensor");
+        for (name, path) in [("int8", &int8), ("float", &float)] {
+            print_profile(name, path, &input, iters.min(300));
+        }
+    }
     println!(
         "{}",
         serde_json::json!({
@@ -141,4 +154,51 @@ fn main() {
             "float_model": float,
         })
     );
+}
+
+/// Loads `path` as navcam does (fixed input, optimised) and prints each node's median time per
+/// run over `iters` runs, slowest first.
+fn print_profile(name: &str, path: &std::path::Path, input: &Tensor, iters: usize) {
+    let plan = tract_onnx::onnx()
+        .model_for_path(path)
+        .and_then(|m| m.with_input_fact(0, f32::fact(INPUT_SHAPE).into()))
+        .and_then(|m| m.into_optimized())
+        .and_then(|m| m.into_runnable())
+        .expect("model loads");
+    let mut state = plan.spawn().expect("state");
+    let n_nodes = plan.model().nodes().len();
+    let mut times: Vec<Vec<f64>> = vec![Vec::with_capacity(iters); n_nodes];
+    for i in 0..iters + 10 {
+        state
+            .run_plan_with_eval(tvec![input.clone().into_tvalue()], |ctx, st, node, inputs| {
+                let t = Instant::now();
+                let r = eval(ctx, st, node, inputs);
+                if i >= 10 {
+                    times[node.id].push(t.elapsed().as_secs_f64() * 1e6);
+                }
+                r
+            })
+            .expect("run");
+    }
+    let mut rows: Vec<(f64, String)> = plan
+        .model()
+        .nodes()
+        .iter()
+        .filter(|n| !times[n.id].is_empty())
+        .map(|n| {
+            let out = plan
+                .model()
+                .outlet_fact(OutletId::new(n.id, 0))
+                .map(|f| format!("{f:?}"))
+                .unwrap_or_default();
+            let s = stats(std::mem::take(&mut times[n.id]));
+            (s.median_us, format!("{:<44} {:<16} {out}", n.name, n.op.name()))
+        })
+        .collect();
+    rows.sort_by(|a, b| b.0.total_cmp(&a.0));
+    let total: f64 = rows.iter().map(|r| r.0).sum();
+    println!("profile of the {name} model ({}), sum of node medians {total:.1}us:", path.display());
+    for (us, what) in rows.iter().filter(|r| r.0 >= 1.0) {
+        println!("  {us:>8.1}us  {what}");
+    }
 }

@@ -28,7 +28,7 @@ import torch
 import torch.nn.functional as F
 
 from . import augment, datasets, export
-from .net import NUM_CLASSES, PanoNavi
+from .net import ARCHS, NUM_CLASSES, PanoNavi, macs, params
 from .preprocess import INPUT_SIDE, load_input_u8
 
 LABELS = datasets.LABELS
@@ -131,6 +131,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--lr", type=float, default=0.01, help="Adagrad learning rate")
     ap.add_argument("--dropout", type=float, default=0.5)
     ap.add_argument("--channels", type=int, default=32, help="filters per conv layer (the thesis's 32)")
+    ap.add_argument(
+        "--arch",
+        choices=sorted(ARCHS),
+        default="t44",
+        help="t44: table 4.4; s2 / s22: stride-2 convs replace conv + pool in block 1 / blocks 1-2 (see net.py)",
+    )
     ap.add_argument("--patience", type=int, default=8, help="early stopping: epochs without a better validation loss")
     ap.add_argument("--max-minutes", type=float, help="stop training (keeping the best epoch) before this much time has passed")
     ap.add_argument("--seed", type=int, default=0)
@@ -196,7 +202,8 @@ def main(argv: list[str] | None = None) -> int:
         cfg = dataclasses.replace(cfg, flip=False)
     print(f"augmentation {cfg}", flush=True)
 
-    model = PanoNavi(dropout=args.dropout, softmax=False, channels=args.channels)
+    model = PanoNavi(dropout=args.dropout, softmax=False, channels=args.channels, arch=args.arch)
+    print(f"architecture {args.arch}, {args.channels} channels: {macs(model):,} multiply-adds, {params(model):,} parameters", flush=True)
     opt = torch.optim.Adagrad(model.parameters(), lr=args.lr)
     gen = torch.Generator().manual_seed(args.seed)
     np_gen = np.random.default_rng(args.seed)
@@ -256,7 +263,8 @@ def main(argv: list[str] | None = None) -> int:
     model.softmax = True
     export.export_float(model, float_out)
     calib = x_tr[np_gen.choice(len(x_tr), size=min(args.calibration, len(x_tr)), replace=False)]
-    exclude = ("/features/features.0/Conv", "/features/features.1/MaxPool") if args.float_first_conv else ()
+    first_block = ("/features/features.0/Conv", "/features/features.1/MaxPool") if ARCHS[args.arch][0] else ("/features/features.0/Conv",)
+    exclude = first_block if args.float_first_conv else ()
     export.quantise(float_out, args.out, calib, reduce_range=args.reduce_range, exclude=exclude)
     p_float = export.run_onnxruntime(float_out, x_va)
     p_int8 = export.run_onnxruntime(args.out, x_va)
@@ -272,6 +280,7 @@ def main(argv: list[str] | None = None) -> int:
         "counts": counts,
         "skipped": skipped,
         "args": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items() if k not in ("data", "val")},
+        "architecture": {"arch": args.arch, "channels": args.channels, "macs": macs(model), "params": params(model)},
         "augmentation": dataclasses.asdict(cfg),
         "best_epoch": best[1],
         "stopped_by": stopped,

@@ -6,7 +6,9 @@ Two layouts are read:
   `DIR/{Left,Straight,Right[,Blocked]}/` holding per sample `NNNN.floor.png` (the floor mask,
   255 floor / 0 other) beside `NNNN.left.png`, `NNNN.right.png`, `NNNN.disp.pfm`; or plain
   `*.png` / `*.jpg` images. When `DIR/train/` and `DIR/val/` hold class folders, they are taken
-  as a ready-made split.
+  as a ready-made split. When `DIR/labels.jsonl` (written by `navcam sim dataset`) names each
+  sample's `world_seed`, the samples of one simulated world form one group, so that a split
+  never puts views of the same room on both sides; otherwise every sample is its own group.
 * **Sessions** (`session.toml` + `frames.jsonl`, images under `left/`): each line of
   `frames.jsonl` is a JSON object with an optional `label` and optional ground-truth file names;
   the floor mask is taken from the first of `floor`, `floor_mask`, `gt_floor`, `gt.floor`,
@@ -61,12 +63,40 @@ def is_class_folders(d: Path) -> bool:
     return any((d / l).is_dir() for l in LABELS)
 
 
+def sim_worlds(d: Path) -> dict[str, int]:
+    """`navcam sim dataset`'s `labels.jsonl`: floor mask path (relative to `d`) -> world seed.
+    Empty without the file; a torn last line (a run still writing) is ignored."""
+    path = d / "labels.jsonl"
+    if not path.is_file():
+        return {}
+    out: dict[str, int] = {}
+    lines = path.read_text().splitlines()
+    for k, line in enumerate(lines):
+        if not line.strip():
+            continue
+        try:
+            rec = json.loads(line)
+        except json.JSONDecodeError:
+            if k == len(lines) - 1:
+                continue
+            raise ValueError(f"{path}: line {k + 1} is not JSON") from None
+        if isinstance(rec.get("floor"), str) and "world_seed" in rec:
+            out[rec["floor"]] = int(rec["world_seed"])
+    return out
+
+
 def load_class_folders(d: Path, masks: str = "floor", report: LoadReport | None = None) -> LoadReport:
     """Samples of `d/{Left,Straight,Right,Blocked}/`. `masks="floor"` takes `*.floor.png`;
-    `masks="plain"` takes plain images (not `.left/.right/.floor` parts) as masks themselves."""
+    `masks="plain"` takes plain images (not `.left/.right/.floor` parts) as masks themselves.
+    Samples of one simulated world share a group (see `sim_worlds`)."""
     report = report or LoadReport()
     if not is_class_folders(d):
         raise FileNotFoundError(f"{d}: no class folder ({', '.join(LABELS)}) found")
+    worlds = sim_worlds(d)
+
+    def group(p: Path) -> str:
+        w = worlds.get(f"{p.parent.name}/{p.name}")
+        return f"{d}:world {w}" if w is not None else f"{d}:{p.parent.name}/{p.name}"
     for i, name in enumerate(LABELS):
         folder = d / name
         if not folder.is_dir():
@@ -75,12 +105,12 @@ def load_class_folders(d: Path, masks: str = "floor", report: LoadReport | None 
             n = p.name.lower()
             if masks == "floor":
                 if n.endswith(".floor.png"):
-                    report.samples.append(Sample(p, i, f"{d}:{p.name}"))
+                    report.samples.append(Sample(p, i, group(p)))
                 elif n.endswith(".left.png") and not p.with_name(p.name[: -len(".left.png")] + ".floor.png").exists():
                     report.skip("class-folder sample without a .floor.png mask")
             elif masks == "plain":
                 if n.endswith(IMAGE_SUFFIXES) and not n.endswith(PART_SUFFIXES):
-                    report.samples.append(Sample(p, i, f"{d}:{p.name}"))
+                    report.samples.append(Sample(p, i, group(p)))
             else:
                 raise ValueError(f"masks must be 'floor' or 'plain', not {masks!r}")
     return report

@@ -37,6 +37,21 @@ class Loaders(unittest.TestCase):
             plain = datasets.load_class_folders(d, masks="plain")
             self.assertEqual([s.mask.name for s in plain.samples], ["photo.png"])
 
+    def test_sim_dataset_groups_by_world(self) -> None:
+        with tempfile.TemporaryDirectory() as d:
+            d = Path(d)
+            m = np.zeros((240, 320))
+            recs = [("Left", 0, 7), ("Straight", 1, 7), ("Left", 2, 9), ("Blocked", 3, 9)]
+            for label, i, _ in recs:
+                write_mask(d / label / f"{i:04}.floor.png", m)
+            lines = [json.dumps({"id": i, "label": l, "world_seed": w, "floor": f"{l}/{i:04}.floor.png"}) for l, i, w in recs]
+            # A torn last line (the generator still writing): sample 3 falls back to its own group.
+            (d / "labels.jsonl").write_text("\n".join(lines[:3]) + "\n" + lines[3][:20])
+            groups = {s.mask.name: s.group for s in datasets.load_class_folders(d).samples}
+            self.assertEqual(groups["0000.floor.png"], groups["0001.floor.png"])
+            self.assertNotEqual(groups["0000.floor.png"], groups["0002.floor.png"])
+            self.assertEqual(len(set(groups.values())), 3)
+
     def test_session(self) -> None:
         with tempfile.TemporaryDirectory() as d:
             d = Path(d)
