@@ -9,7 +9,7 @@
 //! tract runs single-threaded unless a multithread executor is configured, which navcam never
 //! does; the numbers are therefore one core's.
 
-use navcam::classify::{Classifier, INPUT_SHAPE, preprocess, top_label};
+use navcam::classify::{Classifier, INPUT_SHAPE, preprocess_fit, top_label};
 use navcam::eval::read_class_folders;
 use navcam::image::Gray;
 use navcam::imageio::read_gray;
@@ -79,10 +79,13 @@ fn main() {
     );
     let mask = &masks[0].1;
 
-    let mut square = Gray::default();
-    let pre = time(iters, || preprocess(mask, &mut square).unwrap());
     let mut c8 = Classifier::load(&int8).expect("int8 model");
     let mut cf = Classifier::load(&float).expect("float model");
+    let fit = c8.fit();
+    let (mut square, mut scratch) = (Gray::default(), Gray::default());
+    let pre = time(iters, || {
+        preprocess_fit(mask, fit, &mut scratch, &mut square).unwrap()
+    });
     let t8 = time(iters, || {
         std::hint::black_box(c8.classify(mask).unwrap());
     });
@@ -114,7 +117,7 @@ fn main() {
         "", "median", "p90", "p99", "mean"
     );
     for (name, s) in [
-        ("preprocess (crop + box)", &pre),
+        ("preprocess (fit + box)", &pre),
         ("int8 (preprocess + net)", &t8),
         ("float (preprocess + net)", &tf),
     ] {
@@ -170,34 +173,46 @@ fn print_profile(name: &str, path: &std::path::Path, input: &Tensor, iters: usiz
     let mut times: Vec<Vec<f64>> = vec![Vec::with_capacity(iters); n_nodes];
     for i in 0..iters + 10 {
         state
-            .run_plan_with_eval(tvec![input.clone().into_tvalue()], |ctx, st, node, inputs| {
-                let t = Instant::now();
-                let r = eval(ctx, st, node, inputs);
-                if i >= 10 {
-                    times[node.id].push(t.elapsed().as_secs_f64() * 1e6);
-                }
-                r
-            })
+            .run_plan_with_eval(
+                tvec![input.clone().into_tvalue()],
+                |ctx, st, node, inputs| {
+                    let t = Instant::now();
+                    let r = eval(ctx, st, node, inputs);
+                    if i >= 10 {
+                        times[node.id].push(t.elapsed().as_secs_f64() * 1e6);
+                    }
+                    r
+                },
+            )
             .expect("run");
     }
     let mut rows: Vec<(f64, String)> = plan
         .model()
         .nodes()
         .iter()
-        .filter(|n| !times[n.id].is_empty())
-        .map(|n| {
+        .filter_map(|n| {
+            let t = std::mem::take(&mut times[n.id]);
+            (!t.is_empty()).then_some((n, t))
+        })
+        .map(|(n, t)| {
             let out = plan
                 .model()
                 .outlet_fact(OutletId::new(n.id, 0))
                 .map(|f| format!("{f:?}"))
                 .unwrap_or_default();
-            let s = stats(std::mem::take(&mut times[n.id]));
-            (s.median_us, format!("{:<44} {:<16} {out}", n.name, n.op.name()))
+            let s = stats(t);
+            (
+                s.median_us,
+                format!("{:<44} {:<16} {out}", n.name, n.op.name()),
+            )
         })
         .collect();
     rows.sort_by(|a, b| b.0.total_cmp(&a.0));
     let total: f64 = rows.iter().map(|r| r.0).sum();
-    println!("profile of the {name} model ({}), sum of node medians {total:.1}us:", path.display());
+    println!(
+        "profile of the {name} model ({}), sum of node medians {total:.1}us:",
+        path.display()
+    );
     for (us, what) in rows.iter().filter(|r| r.0 >= 1.0) {
         println!("  {us:>8.1}us  {what}");
     }

@@ -1,11 +1,13 @@
-//! The direction classifier against committed fixtures: preprocessing agrees byte for byte with
-//! the Python training code, tract reproduces onnxruntime's probabilities for the stand-in
-//! models, the int8 model really runs on int8 kernels, and bad models give typed errors.
+//! The direction classifier against committed fixtures: preprocessing (crop and letterbox) agrees
+//! byte for byte with the Python training code, tract reproduces onnxruntime's probabilities for
+//! the stand-in models, the int8 models (stand-in and product) really run on int8 kernels, the
+//! product model classifies held-out simulator masks, and bad models give typed errors.
 //!
 //! The models under `tests/data/models/` are stand-ins trained on synthetic masks (see
-//! `tests/data/README.md`), not the product model.
+//! `tests/data/README.md`); the product model is `models/classifier_int8.onnx` (model card in
+//! `models/README.md`).
 
-use navcam::classify::{self, Classifier, ClassifyError, INPUT_SIDE, top_label};
+use navcam::classify::{self, Classifier, ClassifyError, Fit, INPUT_SIDE, top_label};
 use navcam::image::Gray;
 use navcam::imageio::read_gray;
 use navcam::nav::Label;
@@ -20,6 +22,13 @@ fn data(p: &str) -> PathBuf {
 
 fn model(name: &str) -> PathBuf {
     data(&format!("models/{name}"))
+}
+
+/// The shipped product models (`models/`).
+fn product(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("models")
+        .join(name)
 }
 
 #[test]
@@ -41,7 +50,26 @@ fn preprocessing_matches_the_training_code() {
             differing, 0,
             "{name}: {differing} pixels differ from Python's"
         );
+        let expected = read_gray(&data(&format!(
+            "classify/preprocess/{name}.letterbox101.png"
+        )))
+        .unwrap();
+        let mut scratch = Gray::default();
+        classify::preprocess_fit(&mask, Fit::Letterbox, &mut scratch, &mut got).unwrap();
+        assert_eq!(got.size(), (INPUT_SIDE, INPUT_SIDE));
+        let differing = got
+            .data()
+            .iter()
+            .zip(expected.data())
+            .filter(|(a, b)| a != b)
+            .count();
+        assert_eq!(
+            differing, 0,
+            "{name}: {differing} letterboxed pixels differ from Python's"
+        );
     }
+    assert_eq!(classify::letterbox(320, 240, INPUT_SIDE), (0, 12, 101, 76));
+    assert_eq!(classify::letterbox(240, 320, INPUT_SIDE), (12, 0, 76, 101));
 }
 
 #[derive(serde::Deserialize)]
@@ -108,6 +136,8 @@ fn int8_model_runs_on_int8_kernels_and_float_does_not() {
     let int8 = Classifier::load(&model("classifier_standin_int8.onnx")).unwrap();
     let float = Classifier::load(&model("classifier_standin_float.onnx")).unwrap();
     let qdq = Classifier::load(&model("classifier_standin_qdq.onnx")).unwrap();
+    let product_int8 = Classifier::load(&product("classifier_int8.onnx")).unwrap();
+    let product_float = Classifier::load(&product("classifier_float.onnx")).unwrap();
     let count = |c: &Classifier| {
         let i = c
             .ops()
@@ -133,12 +163,86 @@ fn int8_model_runs_on_int8_kernels_and_float_does_not() {
         i == 0 && f >= 6,
         "float model: {i} int8 and {f} float products"
     );
+    // The shipped model: its four convolutions and two products on int8 kernels too.
+    let (i, f) = count(&product_int8);
+    assert!(
+        i >= 6 && f == 0,
+        "product int8 model: {i} int8 and {f} float products:\n{:#?}",
+        product_int8.ops()
+    );
+    let (i, f) = count(&product_float);
+    assert!(
+        i == 0 && f >= 6,
+        "product float model: {i} int8 and {f} float products"
+    );
     // A QDQ model loads but tract computes it in float: exactly what the check must catch.
     let (i, f) = count(&qdq);
     assert!(
         i == 0 && f >= 6,
         "QDQ model: {i} int8 and {f} float products"
     );
+}
+
+#[derive(serde::Deserialize)]
+struct SimRecord {
+    label: Label,
+    /// Free distance per heading (-30..30 deg), metres: what the label was computed from.
+    f: [f32; 7],
+    floor: String,
+}
+
+/// Whether the simulator's label is decided by geometry the floor mask shows: Straight, or a
+/// turn whose best heading is free beyond the camera's blind zone (no floor nearer than ~0.83 m
+/// is in view) and better than the other side's by 0.1 m. Blocked (all < 0.5 m) and close turns
+/// are decided inside the blind zone.
+fn decided_in_view(f: &[f32; 7], label: Label) -> bool {
+    let left = f[4..].iter().cloned().fold(0.0, f32::max);
+    let right = f[..3].iter().cloned().fold(0.0, f32::max);
+    match label {
+        Label::Straight => true,
+        Label::Blocked => false,
+        _ => left.max(right) >= 0.85 && (left - right).abs() >= 0.1,
+    }
+}
+
+#[test]
+fn product_model_classifies_held_out_simulator_masks() {
+    // 12 ground-truth masks of the held-out test set (seed 900000, worlds never trained on):
+    // the first three of each class, not picked by result (tests/data/README.md).
+    let mut int8 = Classifier::load(&product("classifier_int8.onnx")).unwrap();
+    let mut float = Classifier::load(&product("classifier_float.onnx")).unwrap();
+    assert_eq!(int8.fit(), Fit::Letterbox);
+    assert_eq!(float.fit(), Fit::Letterbox);
+    let text = std::fs::read_to_string(data("classify/sim/labels.jsonl")).unwrap();
+    let recs: Vec<SimRecord> = text
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(recs.len(), 12);
+    let (mut correct, mut in_view, mut in_view_correct) = (0, 0, 0);
+    for r in &recs {
+        let mask = read_gray(&data(&format!("classify/sim/{}", r.floor))).unwrap();
+        let p8 = int8.classify(&mask).unwrap();
+        let pf = float.classify(&mask).unwrap();
+        let (l8, lf) = (top_label(&p8), top_label(&pf));
+        assert_eq!(l8, lf, "{}: int8 {p8:?} vs float {pf:?}", r.floor);
+        for k in 0..4 {
+            assert!(
+                (p8[k] - pf[k]).abs() < 0.05,
+                "{}: int8 {p8:?} vs float {pf:?}",
+                r.floor
+            );
+        }
+        correct += (l8 == r.label) as usize;
+        if decided_in_view(&r.f, r.label) {
+            in_view += 1;
+            in_view_correct += (l8 == r.label) as usize;
+            assert_eq!(l8, r.label, "{}: {p8:?} (free {:?})", r.floor, r.f);
+        }
+    }
+    assert!(in_view >= 6, "only {in_view} masks decided in view");
+    assert_eq!(in_view_correct, in_view);
+    assert!(correct * 4 >= recs.len() * 3, "{correct} of 12 right");
 }
 
 #[test]

@@ -29,7 +29,7 @@ import torch.nn.functional as F
 
 from . import augment, datasets, export
 from .net import ARCHS, NUM_CLASSES, PanoNavi, macs, params
-from .preprocess import INPUT_SIDE, load_input_u8
+from .preprocess import FITS, INPUT_SIDE, load_input_u8
 
 LABELS = datasets.LABELS
 
@@ -58,10 +58,10 @@ def split(samples: list[datasets.Sample], val_fraction: float, seed: int):
     return train, val
 
 
-def load_arrays(samples: list[datasets.Sample]) -> tuple[np.ndarray, np.ndarray]:
+def load_arrays(samples: list[datasets.Sample], fit: str = "crop") -> tuple[np.ndarray, np.ndarray]:
     x = np.empty((len(samples), INPUT_SIDE, INPUT_SIDE), np.uint8)
     for i, s in enumerate(samples):
-        x[i] = load_input_u8(s.mask)
+        x[i] = load_input_u8(s.mask, fit)
     y = np.array([s.label for s in samples], np.int64)
     return x, y
 
@@ -137,6 +137,12 @@ def main(argv: list[str] | None = None) -> int:
         default="t44",
         help="t44: table 4.4; s2 / s22: stride-2 convs replace conv + pool in block 1 / blocks 1-2 (see net.py)",
     )
+    ap.add_argument(
+        "--fit",
+        choices=FITS,
+        default="crop",
+        help="how the frame becomes the square input: centred square crop, or the whole frame letterboxed (navcam's [classifier] fit)",
+    )
     ap.add_argument("--patience", type=int, default=8, help="early stopping: epochs without a better validation loss")
     ap.add_argument("--max-minutes", type=float, help="stop training (keeping the best epoch) before this much time has passed")
     ap.add_argument("--seed", type=int, default=0)
@@ -182,8 +188,8 @@ def main(argv: list[str] | None = None) -> int:
     if not train_s or not val_s:
         sys.exit(f"need training and validation samples (train {len(train_s)}, val {len(val_s)}); skipped: {skipped}")
     print(f"samples: train {len(train_s)}, val {len(val_s)}; skipped {skipped}", flush=True)
-    x_tr, y_tr = load_arrays(train_s)
-    x_va, y_va = load_arrays(val_s)
+    x_tr, y_tr = load_arrays(train_s, args.fit)
+    x_va, y_va = load_arrays(val_s, args.fit)
     counts = {
         "train": {LABELS[c]: int((y_tr == c).sum()) for c in range(NUM_CLASSES)},
         "val": {LABELS[c]: int((y_va == c).sum()) for c in range(NUM_CLASSES)},
@@ -266,6 +272,8 @@ def main(argv: list[str] | None = None) -> int:
     first_block = ("/features/features.0/Conv", "/features/features.1/MaxPool") if ARCHS[args.arch][0] else ("/features/features.0/Conv",)
     exclude = first_block if args.float_first_conv else ()
     export.quantise(float_out, args.out, calib, reduce_range=args.reduce_range, exclude=exclude)
+    for path in (float_out, args.out):
+        export.set_metadata(path, {"navcam.fit": args.fit})
     p_float = export.run_onnxruntime(float_out, x_va)
     p_int8 = export.run_onnxruntime(args.out, x_va)
     agree = float((p_float.argmax(1) == p_int8.argmax(1)).mean())
@@ -280,7 +288,7 @@ def main(argv: list[str] | None = None) -> int:
         "counts": counts,
         "skipped": skipped,
         "args": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items() if k not in ("data", "val")},
-        "architecture": {"arch": args.arch, "channels": args.channels, "macs": macs(model), "params": params(model)},
+        "architecture": {"arch": args.arch, "channels": args.channels, "fit": args.fit, "macs": macs(model), "params": params(model)},
         "augmentation": dataclasses.asdict(cfg),
         "best_epoch": best[1],
         "stopped_by": stopped,

@@ -46,6 +46,19 @@ def export_float(model: torch.nn.Module, path: Path, side: int = 101) -> None:
     check_standard_ops(m, path)
 
 
+def set_metadata(path: Path, props: dict[str, str]) -> None:
+    """Sets ONNX `metadata_props` entries of the model at `path` (navcam reads `navcam.fit`, the
+    preprocessing the model was trained with: `crop` or `letterbox`)."""
+    m = onnx.load(str(path))
+    keep = [p for p in m.metadata_props if p.key not in props]
+    del m.metadata_props[:]
+    m.metadata_props.extend(keep)
+    for k, v in props.items():
+        e = m.metadata_props.add()
+        e.key, e.value = k, v
+    onnx.save(m, str(path))
+
+
 def check_standard_ops(m: onnx.ModelProto, path: Path) -> None:
     foreign = sorted({f"{n.domain}:{n.op_type}" for n in m.graph.node if n.domain not in ("", "ai.onnx")})
     if foreign:

@@ -67,6 +67,8 @@ def main() -> None:
     for name in ("standin_320x240", "pattern_333x217"):
         out = mask_to_input_u8(load_gray(pre / f"{name}.png"))
         Image.fromarray(out, mode="L").save(pre / f"{name}.input101.png")
+        out = mask_to_input_u8(load_gray(pre / f"{name}.png"), fit="letterbox")
+        Image.fromarray(out, mode="L").save(pre / f"{name}.letterbox101.png")
 
     # Stand-in masks and the expected probabilities.
     std = DATA / "classify" / "standin"

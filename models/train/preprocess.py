@@ -59,11 +59,32 @@ def resample_region_gray(src: np.ndarray, region: tuple[int, int, int, int], dw:
     return ((total + n // 2) // n).astype(np.uint8)
 
 
-def mask_to_input_u8(mask: np.ndarray, side: int = INPUT_SIDE) -> np.ndarray:
-    """The centred square crop of `mask` (uint8, H x W) box-resized to side x side (uint8)."""
+FITS = ("crop", "letterbox")
+
+
+def letterbox(width: int, height: int, side: int = INPUT_SIDE) -> tuple[int, int, int, int]:
+    """(x0, y0, w, h): where the whole width x height frame goes, aspect kept, centred in a
+    side x side square (the rest is 0 = not floor). 320x240 -> 101x76 at (0, 12)."""
+    m = max(width, height)
+    w = max(1, (width * side + m // 2) // m)
+    h = max(1, (height * side + m // 2) // m)
+    return (side - w) // 2, (side - h) // 2, w, h
+
+
+def mask_to_input_u8(mask: np.ndarray, side: int = INPUT_SIDE, fit: str = "crop") -> np.ndarray:
+    """`mask` (uint8, H x W) as the side x side network input (uint8). `fit="crop"`: the centred
+    square crop, box-resized; `fit="letterbox"`: the whole frame box-resized with its aspect kept
+    and centred, the borders 0 (not floor)."""
     h, w = mask.shape
-    x0, y0, s = centre_square(w, h)
-    return resample_region_gray(mask, (x0, y0, s, s), side, side)
+    if fit == "crop":
+        x0, y0, s = centre_square(w, h)
+        return resample_region_gray(mask, (x0, y0, s, s), side, side)
+    if fit == "letterbox":
+        x0, y0, lw, lh = letterbox(w, h, side)
+        out = np.zeros((side, side), np.uint8)
+        out[y0 : y0 + lh, x0 : x0 + lw] = resample_region_gray(mask, (0, 0, w, h), lw, lh)
+        return out
+    raise ValueError(f"fit must be one of {FITS}, not {fit!r}")
 
 
 def load_gray(path: Path) -> np.ndarray:
@@ -74,6 +95,6 @@ def load_gray(path: Path) -> np.ndarray:
         return np.asarray(img, dtype=np.uint8).copy()
 
 
-def load_input_u8(path: Path) -> np.ndarray:
+def load_input_u8(path: Path, fit: str = "crop") -> np.ndarray:
     """Loads a mask file and preprocesses it to the network's 101x101 uint8 input."""
-    return mask_to_input_u8(load_gray(path))
+    return mask_to_input_u8(load_gray(path), fit=fit)

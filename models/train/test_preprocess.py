@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .preprocess import centre_square, load_gray, mask_to_input_u8, resample_region_gray
+from .preprocess import centre_square, letterbox, load_gray, mask_to_input_u8, resample_region_gray
 
 FIXTURES = Path(__file__).resolve().parents[2] / "tests" / "data" / "classify" / "preprocess"
 
@@ -21,6 +21,20 @@ class Preprocess(unittest.TestCase):
             want = load_gray(FIXTURES / f"{name}.input101.png")
             self.assertEqual(got.shape, (101, 101))
             self.assertTrue(np.array_equal(got, want), name)
+            got = mask_to_input_u8(load_gray(FIXTURES / f"{name}.png"), fit="letterbox")
+            want = load_gray(FIXTURES / f"{name}.letterbox101.png")
+            self.assertTrue(np.array_equal(got, want), f"{name} letterbox")
+
+    def test_letterbox_keeps_the_whole_frame(self) -> None:
+        # The cases of src/classify's tests.
+        self.assertEqual(letterbox(320, 240), (0, 12, 101, 76))
+        self.assertEqual(letterbox(240, 320), (12, 0, 76, 101))
+        m = np.zeros((240, 320), np.uint8)
+        m[:, :8] = 255  # a floor strip at the left edge, outside the centre crop
+        lb = mask_to_input_u8(m, fit="letterbox")
+        self.assertTrue((lb[:12] == 0).all() and (lb[88:] == 0).all())
+        self.assertTrue((lb[12:88, :2] > 0).all() and (lb[12:88, 3:] == 0).all())
+        self.assertEqual(int(mask_to_input_u8(m).max()), 0)
 
     def test_matches_rust_unit_cases(self) -> None:
         # The cases of src/image.rs's tests.

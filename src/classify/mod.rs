@@ -1,12 +1,16 @@
 //! The direction classifier: a floor mask in, the probabilities of Left / Straight / Right /
 //! Blocked out (the order of [`Label::ALL`]).
 //!
-//! The network is the thesis's PanoNavi-style CNN (its table 4.4) trained by
-//! `models/train/classifier.py` and quantised to int8 for tract. Its input is one 101x101 mask
-//! scaled to 0..1 (1 = floor), taken from the **centred square crop** of the mask
-//! ([`crate::image::centre_square`]) and box-filtered down ([`crate::image::resample_region_gray`])
-//! exactly as the training code does (`models/train/preprocess.py`; a test checks that the two
-//! agree on a fixture). The thesis (its figure 5.8) lost accuracy by squashing rectangular frames.
+//! The network is the thesis's PanoNavi-style CNN (its table 4.4, or a cheaper variant of it)
+//! trained by `models/train/classifier.py` and quantised to int8 for tract. Its input is one
+//! 101x101 mask scaled to 0..1 (1 = floor), box-filtered down
+//! ([`crate::image::resample_region_gray`]) exactly as the training code does
+//! (`models/train/preprocess.py`; a test checks that the two agree on fixtures) from either the
+//! **centred square crop** of the mask ([`crate::image::centre_square`], [`Fit::Crop`]) or the
+//! **whole frame letterboxed** ([`letterbox`], [`Fit::Letterbox`]: aspect kept, the borders 0).
+//! The thesis (its figure 5.8) lost accuracy by squashing rectangular frames; neither fit
+//! squashes. The model says which fit it was trained with in its ONNX metadata
+//! ([`FIT_METADATA_KEY`]); a model without the entry is a crop model.
 //!
 //! [`Classifier`] loads and optimises the model once; [`Classifier::classify`] writes the mask into
 //! buffers allocated at construction and reuses tract's state.
@@ -28,6 +32,45 @@ pub const OUTPUT_SHAPE: [usize; 2] = [1, NUM_CLASSES];
 /// Where the product's int8 model lives, relative to the repository (and the install directory).
 pub const DEFAULT_MODEL: &str = "models/classifier_int8.onnx";
 
+/// The ONNX `metadata_props` key naming the model's [`Fit`] (`crop` or `letterbox`).
+pub const FIT_METADATA_KEY: &str = "navcam.fit";
+
+/// How a rectangular mask becomes the square network input.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Fit {
+    /// The centred square crop (240x240 of 320x240): the frame's sides are cut off.
+    Crop,
+    /// The whole frame, aspect kept, centred in the square (320x240 -> 101x76 at row 12); the
+    /// borders are 0 (not floor).
+    Letterbox,
+}
+
+impl Fit {
+    /// The metadata value (`crop` / `letterbox`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Fit::Crop => "crop",
+            Fit::Letterbox => "letterbox",
+        }
+    }
+
+    /// Parses a metadata value.
+    pub fn from_name(s: &str) -> Option<Fit> {
+        [Fit::Crop, Fit::Letterbox]
+            .into_iter()
+            .find(|f| f.name() == s)
+    }
+}
+
+/// `(x0, y0, w, h)`: where a `width` x `height` frame goes, aspect kept and centred, in a
+/// `side` x `side` square. Identical to `models/train/preprocess.py`'s `letterbox`.
+pub fn letterbox(width: usize, height: usize, side: usize) -> (usize, usize, usize, usize) {
+    let m = width.max(height).max(1);
+    let w = ((width * side + m / 2) / m).max(1);
+    let h = ((height * side + m / 2) / m).max(1);
+    ((side - w) / 2, (side - h) / 2, w, h)
+}
+
 /// Probabilities of Left, Straight, Right and Blocked (the order of [`Label::ALL`]).
 pub type Probabilities = [f32; NUM_CLASSES];
 
@@ -48,6 +91,12 @@ pub enum ClassifyError {
     /// A preprocessed input of the wrong size was handed to [`Classifier::classify_input`].
     #[error("classifier input must be {INPUT_SIDE}x{INPUT_SIDE}, not {width}x{height}")]
     InputSize { width: usize, height: usize },
+    /// The model's metadata names a fit navcam does not know.
+    #[error("model {path} has {FIT_METADATA_KEY} = {value:?}; expected \"crop\" or \"letterbox\"")]
+    UnknownFit {
+        path: std::path::PathBuf,
+        value: String,
+    },
     /// An empty mask was handed in.
     #[error("cannot classify an empty {width}x{height} mask")]
     EmptyMask { width: usize, height: usize },
@@ -67,6 +116,18 @@ pub fn top_label(p: &Probabilities) -> Label {
 /// Writes the network's 8-bit input for `mask` into `dst` (resized to 101x101): the centred
 /// square crop, box-filtered. Identical to `models/train/preprocess.py`'s `mask_to_input_u8`.
 pub fn preprocess(mask: &Gray, dst: &mut Gray) -> Result<(), ClassifyError> {
+    preprocess_fit(mask, Fit::Crop, &mut Gray::default(), dst)
+}
+
+/// As [`preprocess`] with the given [`Fit`]; `scratch` holds the letterboxed frame before it is
+/// centred (reused between calls, untouched for [`Fit::Crop`]). Identical to
+/// `models/train/preprocess.py`'s `mask_to_input_u8(mask, fit=...)`.
+pub fn preprocess_fit(
+    mask: &Gray,
+    fit: Fit,
+    scratch: &mut Gray,
+    dst: &mut Gray,
+) -> Result<(), ClassifyError> {
     let (w, h) = mask.size();
     if w == 0 || h == 0 {
         return Err(ClassifyError::EmptyMask {
@@ -74,9 +135,22 @@ pub fn preprocess(mask: &Gray, dst: &mut Gray) -> Result<(), ClassifyError> {
             height: h,
         });
     }
-    let (x0, y0, side) = centre_square(w, h);
     dst.reshape(INPUT_SIDE, INPUT_SIDE);
-    resample_region_gray(mask, (x0, y0, side, side), dst);
+    match fit {
+        Fit::Crop => {
+            let (x0, y0, side) = centre_square(w, h);
+            resample_region_gray(mask, (x0, y0, side, side), dst);
+        }
+        Fit::Letterbox => {
+            let (x0, y0, lw, lh) = letterbox(w, h, INPUT_SIDE);
+            scratch.reshape(lw, lh);
+            resample_region_gray(mask, (0, 0, w, h), scratch);
+            dst.fill(0);
+            for y in 0..lh {
+                dst.row_mut(y0 + y)[x0..x0 + lw].copy_from_slice(scratch.row(y));
+            }
+        }
+    }
     Ok(())
 }
 
@@ -84,7 +158,9 @@ pub fn preprocess(mask: &Gray, dst: &mut Gray) -> Result<(), ClassifyError> {
 #[derive(Debug)]
 pub struct Classifier {
     net: Net,
+    fit: Fit,
     square: Gray,
+    scratch: Gray,
     /// `v / 255` for every byte, exactly as the training code computes it.
     scale: [f32; 256],
 }
@@ -94,9 +170,19 @@ impl Classifier {
     /// probabilities), and runs it once to check that it outputs probabilities.
     pub fn load(path: &Path) -> Result<Classifier, ClassifyError> {
         let net = Net::load(path, &INPUT_SHAPE, &OUTPUT_SHAPE)?;
+        let fit = match net.metadata(FIT_METADATA_KEY) {
+            None => Fit::Crop,
+            Some(v) => Fit::from_name(v).ok_or_else(|| ClassifyError::UnknownFit {
+                path: path.to_owned(),
+                value: v.to_owned(),
+            })?,
+        };
         let mut c = Classifier {
             net,
+            fit,
             square: Gray::new(INPUT_SIDE, INPUT_SIDE),
+            // Room for a letterboxed 320x240 frame; other sizes grow it once.
+            scratch: Gray::new(INPUT_SIDE, INPUT_SIDE),
             scale: std::array::from_fn(|v| v as f32 / 255.0),
         };
         // Warm-up and sanity check on an all-floor mask.
@@ -114,7 +200,8 @@ impl Classifier {
     /// Classifies a floor mask of any size (255 floor, 0 other).
     pub fn classify(&mut self, mask: &Gray) -> Result<Probabilities, ClassifyError> {
         let mut square = std::mem::take(&mut self.square);
-        let result = preprocess(mask, &mut square).and_then(|()| self.classify_input(&square));
+        let result = preprocess_fit(mask, self.fit, &mut self.scratch, &mut square)
+            .and_then(|()| self.classify_input(&square));
         self.square = square;
         result
     }
@@ -139,6 +226,11 @@ impl Classifier {
     /// The optimised graph (for checks that an int8 model runs on int8 kernels).
     pub fn ops(&self) -> &[OpInfo] {
         self.net.ops()
+    }
+
+    /// How this model wants its input made (from its metadata).
+    pub fn fit(&self) -> Fit {
+        self.fit
     }
 
     /// The model file.

@@ -7,6 +7,9 @@
 //! ONNX, a graph tract cannot run, or a model whose input or output shape is not the one the
 //! caller expects each give a distinct [`NnError`] naming the file.
 //!
+//! [`Net::metadata`] gives the model's ONNX `metadata_props` (the classifier reads how its input
+//! was made from them).
+//!
 //! [`Net::ops`] describes the optimised graph (op names and datum types), so tests can check that
 //! an int8 model really runs on tract's integer kernels (QDQ-format models, for instance, load
 //! but are computed in float).
@@ -101,6 +104,8 @@ pub struct Net {
     input_shape: Vec<usize>,
     output: Vec<f32>,
     ops: Vec<OpInfo>,
+    /// The model's `metadata_props` (key, value), in file order.
+    metadata: Vec<(String, String)>,
 }
 
 impl std::fmt::Debug for Net {
@@ -153,9 +158,16 @@ impl Net {
             expected: input_shape.to_vec(),
             found,
         };
-        let mut model = tract_onnx::onnx()
-            .model_for_read(&mut &bytes[..])
+        let onnx = tract_onnx::onnx();
+        let proto = onnx
+            .proto_model_for_read(&mut &bytes[..])
             .map_err(corrupt)?;
+        let metadata = proto
+            .metadata_props
+            .iter()
+            .map(|e| (e.key.clone(), e.value.clone()))
+            .collect();
+        let mut model = onnx.model_for_proto_model(&proto).map_err(corrupt)?;
         let n_in = model.inputs.len();
         if n_in != 1 {
             return Err(input_err(format!("{n_in} inputs")));
@@ -220,7 +232,16 @@ impl Net {
             input_shape: input_shape.to_vec(),
             output,
             ops,
+            metadata,
         })
+    }
+
+    /// The value of the model's ONNX `metadata_props` entry `key`, if it has one.
+    pub fn metadata(&self, key: &str) -> Option<&str> {
+        self.metadata
+            .iter()
+            .find(|(k, _)| k == key)
+            .map(|(_, v)| v.as_str())
     }
 
     /// The model file this net came from.
