@@ -68,6 +68,7 @@ pub struct AgentPipeline {
     perceiver: Perceiver,
     decider: Decider,
     frame: StereoFrame,
+    last: Option<Decision>,
 }
 
 impl AgentPipeline {
@@ -80,6 +81,7 @@ impl AgentPipeline {
             perceiver,
             decider,
             frame: StereoFrame::with_size(w, h),
+            last: None,
         }
     }
 
@@ -92,13 +94,25 @@ impl AgentPipeline {
             .perceiver
             .perceive(&self.frame)
             .map_err(|e| e.to_string())?;
-        Ok(self.decider.decide(&p))
+        let d = self.decider.decide(&p);
+        self.last = Some(d);
+        Ok(d)
     }
 }
 
 impl Pipeline for AgentPipeline {
     fn name(&self) -> &'static str {
         "agent"
+    }
+    fn explain(&self) -> Option<String> {
+        let d = self.last?;
+        let probs = self.perceiver.probs().map_or(String::new(), |p| {
+            format!(
+                " [classifier L {:.2} S {:.2} R {:.2} B {:.2}]",
+                p[0], p[1], p[2], p[3]
+            )
+        });
+        Some(format!("{:?}: {}{probs}", d.action, d.reason))
     }
     fn predict(&mut self, sample: &Sample) -> Result<Probabilities, EvalError> {
         let missing = |what: &'static str| EvalError::MissingPart {

@@ -63,9 +63,12 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         args.pipeline.describe()
     );
     let verbose = args.verbose;
-    let c = eval::evaluate(pipeline.as_mut(), &samples, |s, p, predicted| {
+    let c = eval::evaluate(pipeline.as_mut(), &samples, |s, p, predicted, why| {
         if verbose {
-            println!("{}/{}\t{}\t{:.3?}", s.label, s.id, predicted, p);
+            match why {
+                Some(w) => println!("{}/{}\t{}\t{w}", s.label, s.id, predicted),
+                None => println!("{}/{}\t{}\t{:.3?}", s.label, s.id, predicted, p),
+            }
         }
     })?;
     let summary = Summary::new(args.pipeline.name(), &c);

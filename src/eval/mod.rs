@@ -65,6 +65,10 @@ pub trait Pipeline {
     fn name(&self) -> &'static str;
     /// Probabilities of Left, Straight, Right, Blocked for `sample`.
     fn predict(&mut self, sample: &Sample) -> Result<Probabilities, EvalError>;
+    /// Why the last prediction was made, where the pipeline can say (`--verbose`).
+    fn explain(&self) -> Option<String> {
+        None
+    }
 }
 
 /// The pipelines `navcam eval` can run.
@@ -299,13 +303,13 @@ impl Summary {
 pub fn evaluate(
     pipeline: &mut dyn Pipeline,
     samples: &[Sample],
-    mut on_sample: impl FnMut(&Sample, &Probabilities, Label),
+    mut on_sample: impl FnMut(&Sample, &Probabilities, Label, Option<String>),
 ) -> Result<Confusion, EvalError> {
     let mut c = Confusion::default();
     for s in samples {
         let p = pipeline.predict(s)?;
         let predicted = c.add_probabilities(s.label, &p);
-        on_sample(s, &p, predicted);
+        on_sample(s, &p, predicted, pipeline.explain());
     }
     Ok(c)
 }
