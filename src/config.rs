@@ -5,6 +5,7 @@
 
 use crate::agent::settings::{AgentSection, LinkSection, StereoSection};
 use crate::capture::CaptureConfig;
+use crate::dashboard::DashboardConfig;
 use crate::decide::DecideConfig;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -44,6 +45,8 @@ pub struct Config {
     pub stereo: StereoSection,
     /// The command link to the robot.
     pub link: LinkSection,
+    /// The web dashboard (`--dashboard ADDR:PORT`).
+    pub dashboard: DashboardConfig,
 }
 
 /// The `[models]` section: where the model files are.
@@ -92,7 +95,8 @@ impl Config {
         self.capture.validate()?;
         self.agent.validate()?;
         self.stereo.validate()?;
-        self.link.validate()
+        self.link.validate()?;
+        self.dashboard.validate()
     }
 }
 

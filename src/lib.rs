@@ -41,6 +41,8 @@
 //! Models run through one tract helper, [`nn`] (load and optimise once, reuse the state);
 //! [`eval`] scores any pipeline on labelled data (`navcam eval --pipeline NAME`).
 //!
+//! The operator's web page (live view, Stop/Resume, labels) is [`dashboard`].
+//!
 //! Shared vocabulary: [`image`] (pixel buffers), [`rig`] (camera geometry and frames), [`nav`]
 //! (headings, free distance, labels), [`clock`] (time as an input).
 
@@ -51,6 +53,7 @@ pub mod capture;
 pub mod classify;
 pub mod clock;
 pub mod config;
+pub mod dashboard;
 pub mod dataset;
 pub mod decide;
 pub mod doctor;

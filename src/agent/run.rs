@@ -145,6 +145,12 @@ pub struct FrameEvent<'a> {
     /// Perceive + decide + act.
     pub e2e: Duration,
     pub robot: RobotState,
+    /// The run's counters after this frame.
+    pub stats: AgentStats,
+    /// The link's counters after this frame.
+    pub link: AgentCounters,
+    /// Whether an operator stop holds the robot.
+    pub paused: bool,
 }
 
 /// The agent: perceiver, decider and link, with the state that ties them together.
@@ -407,6 +413,9 @@ impl<L: CommandLink> Agent<L> {
             sent,
             e2e: t0.elapsed(),
             robot: self.robot,
+            stats: self.stats,
+            link: self.link.counters(),
+            paused: self.paused,
         }
     }
 
@@ -557,8 +566,20 @@ pub fn run<L: CommandLink>(
             None => {}
         }
         if !live && agent.settings.mode == Mode::Step {
-            // A recording only advances when asked: let the move finish first.
-            agent.wait_idle(Duration::from_secs(30));
+            // A recording only advances when asked: let the move finish first (at most 30 s),
+            // in short waits that keep answering the operator, so a Stop is sent at once.
+            let end = std::time::Instant::now() + Duration::from_secs(30);
+            while agent.in_flight.is_some()
+                && std::time::Instant::now() < end
+                && !quit.load(Ordering::Relaxed)
+            {
+                agent.wait_idle(Duration::from_millis(20));
+                match control() {
+                    Some(true) => agent.pause(),
+                    Some(false) => agent.resume(),
+                    None => {}
+                }
+            }
         }
         agent.service_link();
         match feed.next(&mut frame, Duration::from_millis(100)) {
