@@ -230,7 +230,10 @@ impl<L: CommandLink> Agent<L> {
         }
         self.paused = true;
         self.decider.reset();
-        self.request_stop();
+        // The operator's Stop always goes out, even to a robot believed idle.
+        if !matches!(self.in_flight, Some(Command::Stop)) {
+            self.start(Command::Stop);
+        }
     }
 
     /// Operator resume after [`Agent::pause`].
@@ -567,13 +570,19 @@ pub fn run<L: CommandLink>(
         }
         if !live && agent.settings.mode == Mode::Step {
             // A recording only advances when asked: let the move finish first (at most 30 s),
-            // in short waits that keep answering the operator, so a Stop is sent at once.
+            // and hold the recording while an operator stop lasts, in short waits that keep
+            // answering the operator, so a Stop from the dashboard is sent at once.
             let end = std::time::Instant::now() + Duration::from_secs(30);
-            while agent.in_flight.is_some()
-                && std::time::Instant::now() < end
-                && !quit.load(Ordering::Relaxed)
-            {
-                agent.wait_idle(Duration::from_millis(20));
+            while !quit.load(Ordering::Relaxed) {
+                if agent.in_flight.is_some() && std::time::Instant::now() < end {
+                    agent.wait_idle(Duration::from_millis(20));
+                } else if agent.paused && agent.in_flight.is_none() {
+                    std::thread::sleep(Duration::from_millis(20));
+                    agent.service_link();
+                    sd.watchdog();
+                } else {
+                    break;
+                }
                 match control() {
                     Some(true) => agent.pause(),
                     Some(false) => agent.resume(),

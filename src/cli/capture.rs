@@ -84,11 +84,20 @@ pub struct Args {
     /// Free-form description stored in session.toml.
     #[arg(long, default_value = "")]
     description: String,
+    /// Serve the web dashboard on ADDR:PORT: the live left image and the recording state,
+    /// and with `--labels web` the label buttons (they need `[dashboard] token` in the config).
+    #[arg(long, value_name = "ADDR:PORT")]
+    dashboard: Option<String>,
 }
 
 /// The source, its truth and what the session should say about it.
 trait Recordable: FrameSource + TruthSource {}
 impl<T: FrameSource + TruthSource> Recordable for T {}
+impl TruthSource for Box<dyn Recordable> {
+    fn truth(&self) -> Option<navcam::session::TruthData<'_>> {
+        (**self).truth()
+    }
+}
 
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let cfg = match &args.config {
@@ -146,6 +155,14 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             }
             SourceArg::V4l => open_v4l(&cfg, clock.clone())?,
         };
+    let dash = super::run::start_dashboard(
+        args.dashboard.as_deref(),
+        &cfg,
+        navcam::dashboard::DashboardMode::Capture,
+    )?;
+    if let Some(d) = &dash {
+        source = Box::new(navcam::dashboard::TapSource::new(source, d.publisher()));
+    }
     let mut labels: Box<dyn LabelInput> = match args.labels {
         LabelsArg::None => Box::new(NoLabels),
         LabelsArg::Keys => {
@@ -155,10 +172,12 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             Box::new(KeyLabels::stdin()?)
         }
         LabelsArg::Gpio => open_gpio(&cfg, clock.clone())?,
-        LabelsArg::Web => bail!(
-            "--labels web needs the dashboard, which is not built yet; use keys, gpio or none"
-        ),
+        LabelsArg::Web => match &dash {
+            Some(d) => Box::new(d.labels()),
+            None => bail!("--labels web needs --dashboard ADDR:PORT (the page has the buttons)"),
+        },
     };
+    super::run::announce_dashboard(dash.as_ref());
     let mut robot: Option<Box<dyn StepRobot>> = match (&args.to, &args.key) {
         (Some(to), Some(key)) => {
             if !args.step {

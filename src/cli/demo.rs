@@ -48,6 +48,10 @@ pub struct Args {
     /// Print only the summary, not every decision.
     #[arg(long, short)]
     quiet: bool,
+    /// Serve the web dashboard on ADDR:PORT while the demo runs (Stop/Resume need
+    /// `[dashboard] token` in the config).
+    #[arg(long, value_name = "ADDR:PORT")]
+    dashboard: Option<String>,
 }
 
 /// `p` if it exists, else the same path inside the source tree navcam was built from (so
@@ -93,8 +97,47 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     if !(args.speed > 0.0 && args.speed <= 1000.0) {
         bail!("--speed {} is not in (0, 1000]", args.speed);
     }
-    let robot = InProcessRobot::start(args.speed, Duration::from_millis(500))
-        .context("starting the simulated robot")?;
+    let robot = Arc::new(
+        InProcessRobot::start(args.speed, Duration::from_millis(500))
+            .context("starting the simulated robot")?,
+    );
+    let dash = super::run::start_dashboard(
+        args.dashboard.as_deref(),
+        &cfg,
+        navcam::dashboard::DashboardMode::Agent,
+    )?;
+    if let Some(d) = &dash {
+        // What the simulated Pepper itself executed, beside the agent's counters.
+        let r = robot.clone();
+        d.set_extra_status(Box::new(move || {
+            let a = r.actions();
+            let stops = a
+                .iter()
+                .filter(|x| {
+                    matches!(
+                        x,
+                        RobotAction::Stopped {
+                            watchdog: false,
+                            ..
+                        }
+                    )
+                })
+                .count();
+            let moves = a
+                .iter()
+                .filter(|x| matches!(x, RobotAction::Moved { .. }))
+                .count();
+            let last = a.last().map(|x| match x {
+                RobotAction::Moved { cmd, .. } => {
+                    format!("moved {:+} deg {} mm", cmd.turn_deg, cmd.forward_mm)
+                }
+                RobotAction::Stopped { watchdog: true, .. } => "stopped (watchdog)".into(),
+                RobotAction::Stopped { .. } => "stopped".into(),
+            });
+            serde_json::json!({ "sim_robot": { "moves": moves, "stops": stops, "last": last } })
+        }));
+    }
+    super::run::announce_dashboard(dash.as_ref());
     let clock: Arc<dyn Clock> = Arc::new(MonotonicClock::new());
     // Step mode replays one pair per move as fast as the moves allow; continuous mode plays
     // the recording at its own pace.
@@ -172,7 +215,10 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             format!("navcam demo: {}", session.display()),
         )),
         &mut observe,
+        dash.as_ref(),
     )?;
+    let operator = dash.as_ref().map(|d| d.operator_requests());
+    drop(dash);
     let names = ["rectify", "stereo", "segment", "classify", "end to end"];
     println!("stage         median ms   p99 ms");
     for (n, v) in names.iter().zip(t.iter_mut()) {
@@ -199,6 +245,10 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let mut json = outcome.json;
     json["robot_moves"] = moved.into();
     json["robot_stops"] = stopped.into();
+    if let Some((stops, resumes)) = operator {
+        json["operator_stops"] = stops.into();
+        json["operator_resumes"] = resumes.into();
+    }
     if let Some(p) = &outcome.report {
         eprintln!("navcam demo: report written to {}", p.display());
     }

@@ -46,6 +46,32 @@ pub struct Args {
     /// Write a report (HTML + one picture per frame) into this directory.
     #[arg(long)]
     report: Option<PathBuf>,
+    /// Serve the web dashboard on ADDR:PORT (e.g. 0.0.0.0:8080; Stop/Resume need
+    /// `[dashboard] token` in the config).
+    #[arg(long, value_name = "ADDR:PORT")]
+    dashboard: Option<String>,
+}
+
+/// Starts the dashboard for `--dashboard ADDR:PORT`, if given. The caller announces it
+/// ([`announce_dashboard`]) once everything it serves is wired.
+pub fn start_dashboard(
+    addr: Option<&str>,
+    cfg: &Config,
+    mode: navcam::dashboard::DashboardMode,
+) -> anyhow::Result<Option<navcam::dashboard::Dashboard>> {
+    let Some(addr) = addr else { return Ok(None) };
+    Ok(Some(navcam::dashboard::Dashboard::start(
+        addr,
+        &cfg.dashboard,
+        mode,
+    )?))
+}
+
+/// Prints the dashboard's address (tests and scripts read this line).
+pub fn announce_dashboard(d: Option<&navcam::dashboard::Dashboard>) {
+    if let Some(d) = d {
+        eprintln!("navcam: dashboard on http://{}/", d.addr());
+    }
 }
 
 pub fn run_cmd(args: Args) -> anyhow::Result<ExitCode> {
@@ -95,6 +121,12 @@ pub fn run_cmd(args: Args) -> anyhow::Result<ExitCode> {
         cfg.link.timing(),
     );
     log::info!("link: robot {robot}, key {}", key_path.display());
+    let dash = start_dashboard(
+        args.dashboard.as_deref(),
+        &cfg,
+        navcam::dashboard::DashboardMode::Agent,
+    )?;
+    announce_dashboard(dash.as_ref());
     let outcome = drive(
         &cfg,
         opened,
@@ -106,6 +138,7 @@ pub fn run_cmd(args: Args) -> anyhow::Result<ExitCode> {
             .as_ref()
             .map(|d| (d.clone(), "navcam run".to_string())),
         &mut |_| {},
+        dash.as_ref(),
     )?;
     println!("{}", outcome.json);
     Ok(ExitCode::SUCCESS)
@@ -118,7 +151,8 @@ pub struct Outcome {
 }
 
 /// Builds the agent for `opened` and runs it on `link` until the source ends, `max_frames`
-/// frames were processed, or a signal arrives. `observe` sees every frame.
+/// frames were processed, or a signal arrives. `observe` sees every frame; with a
+/// `dashboard`, every frame is published to it and its Stop/Resume reach the agent.
 #[allow(clippy::too_many_arguments)]
 pub fn drive<L: CommandLink>(
     cfg: &Config,
@@ -129,7 +163,10 @@ pub fn drive<L: CommandLink>(
     max_frames: Option<u64>,
     report: Option<(PathBuf, String)>,
     observe: &mut dyn FnMut(&FrameEvent<'_>),
+    dashboard: Option<&navcam::dashboard::Dashboard>,
 ) -> anyhow::Result<Outcome> {
+    let mut publisher = dashboard.map(|d| d.publisher());
+    let operator = dashboard.map(|d| d.control());
     let Opened {
         mut feed,
         rig: src_rig,
@@ -181,6 +218,9 @@ pub fn drive<L: CommandLink>(
         let mut obs = |ev: &FrameEvent<'_>| {
             frames += 1;
             observe(ev);
+            if let Some(p) = publisher.as_mut() {
+                p.frame(ev);
+            }
             if let Some(r) = rep.as_mut() {
                 if let Err(e) = r.add(ev) {
                     if report_error.is_none() {
@@ -197,7 +237,7 @@ pub fn drive<L: CommandLink>(
             if quit.load(std::sync::atomic::Ordering::Relaxed) {
                 local_quit.store(true, std::sync::atomic::Ordering::Relaxed);
             }
-            None
+            operator.as_ref().and_then(|c| c.take())
         };
         run(
             &mut agent,

@@ -33,9 +33,11 @@ use crate::agent::perceive::StageTimings;
 use crate::agent::run::{AgentStats, FrameEvent, RobotState};
 use crate::agent::view::ViewComposer;
 use crate::capture::labels::{ChannelLabels, Indicator, LabelError, LabelEvent, LabelInput};
+use crate::capture::record::TruthSource;
 use crate::decide::Decision;
 use crate::image::Rgb;
 use crate::link::AgentCounters;
+use crate::source::{FrameSource, SourceError, StereoFrame};
 use serde::{Deserialize, Serialize};
 use std::net::SocketAddr;
 use std::sync::atomic::{AtomicBool, AtomicU8, AtomicU64, AtomicUsize, Ordering};
@@ -170,6 +172,8 @@ pub(crate) struct Shared {
     capture: Mutex<CaptureStatus>,
     /// 0 = nothing, 1 = stop, 2 = resume: the newest operator command not yet taken.
     control: AtomicU8,
+    /// The last command the agent took (same codes; 0 = none yet).
+    operator_state: AtomicU8,
     operator_stops: AtomicU64,
     operator_resumes: AtomicU64,
     labels: Mutex<Option<mpsc::Sender<LabelEvent>>>,
@@ -238,6 +242,7 @@ impl Dashboard {
             agent: Mutex::new(AgentStatus::default()),
             capture: Mutex::new(CaptureStatus::default()),
             control: AtomicU8::new(CONTROL_NONE),
+            operator_state: AtomicU8::new(CONTROL_NONE),
             operator_stops: AtomicU64::new(0),
             operator_resumes: AtomicU64::new(0),
             labels: Mutex::new(None),
@@ -267,6 +272,13 @@ impl Dashboard {
     /// The address it listens on.
     pub fn addr(&self) -> SocketAddr {
         self.addr
+    }
+
+    /// The operator's commands, for the run loop's `control` callback.
+    pub fn control(&self) -> Control {
+        Control {
+            shared: self.shared.clone(),
+        }
     }
 
     /// A publisher for the pipeline thread.
@@ -315,6 +327,30 @@ impl Drop for Dashboard {
     }
 }
 
+/// Takes the operator's newest command (Stop / Resume from the page).
+#[derive(Clone)]
+pub struct Control {
+    shared: Arc<Shared>,
+}
+
+impl Control {
+    /// `Some(true)` = stop, `Some(false)` = resume, `None` = nothing new. Each command is
+    /// returned once; a newer one replaces one not yet taken.
+    pub fn take(&self) -> Option<bool> {
+        let c = self.shared.control.swap(CONTROL_NONE, Ordering::SeqCst);
+        if c != CONTROL_NONE {
+            // The caller acts on it now: the page shows the state from here on, also while
+            // the agent holds a recording and publishes no frames.
+            self.shared.operator_state.store(c, Ordering::SeqCst);
+        }
+        match c {
+            CONTROL_STOP => Some(true),
+            CONTROL_RESUME => Some(false),
+            _ => None,
+        }
+    }
+}
+
 /// The pipeline's side: swaps the newest state and picture into the shared slots without
 /// waiting (a slot the server holds is skipped this frame) and without allocating once the
 /// composer exists.
@@ -327,11 +363,10 @@ impl Publisher {
     /// The operator's newest command, if any: `Some(true)` = stop, `Some(false)` = resume.
     /// This is the run loop's `control` callback.
     pub fn take_control(&self) -> Option<bool> {
-        match self.shared.control.swap(CONTROL_NONE, Ordering::SeqCst) {
-            CONTROL_STOP => Some(true),
-            CONTROL_RESUME => Some(false),
-            _ => None,
+        Control {
+            shared: self.shared.clone(),
         }
+        .take()
     }
 
     /// Whether a viewer wants pictures and the encoder has taken the last one.
@@ -435,6 +470,41 @@ impl LabelInput for WebLabels {
             c.recording = state == Indicator::Recording;
         }
         Ok(())
+    }
+}
+
+/// A frame source that also shows each pair's left image on the dashboard
+/// (`navcam capture --dashboard`).
+pub struct TapSource<S> {
+    pub inner: S,
+    publisher: Publisher,
+}
+
+impl<S> TapSource<S> {
+    pub fn new(inner: S, publisher: Publisher) -> Self {
+        TapSource { inner, publisher }
+    }
+}
+
+impl<S: FrameSource> FrameSource for TapSource<S> {
+    fn rig(&self) -> &crate::rig::Rig {
+        self.inner.rig()
+    }
+    fn next_into(&mut self, frame: &mut StereoFrame) -> Result<bool, SourceError> {
+        let got = self.inner.next_into(frame)?;
+        if got {
+            self.publisher.image(frame.seq, &frame.left);
+        }
+        Ok(got)
+    }
+    fn describe(&self) -> String {
+        self.inner.describe()
+    }
+}
+
+impl<S: TruthSource> TruthSource for TapSource<S> {
+    fn truth(&self) -> Option<crate::session::TruthData<'_>> {
+        self.inner.truth()
     }
 }
 

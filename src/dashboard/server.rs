@@ -3,7 +3,7 @@
 //! that turns the newest picture into the one JPEG all viewers share.
 
 use super::http::{ReadError, Request, read_request, respond, respond_error, respond_json};
-use super::{CONTROL_NONE, DashboardMode, Jpeg, Shared};
+use super::{CONTROL_NONE, CONTROL_RESUME, CONTROL_STOP, DashboardMode, Jpeg, Shared};
 use crate::agent::report::action_text;
 use crate::agent::run::RobotState;
 use crate::capture::labels::LabelEvent;
@@ -375,6 +375,11 @@ fn status(shared: &Shared) -> Value {
             "stops": shared.operator_stops.load(Ordering::Relaxed),
             "resumes": shared.operator_resumes.load(Ordering::Relaxed),
             "pending": shared.control.load(Ordering::SeqCst) != CONTROL_NONE,
+            "taken": match shared.operator_state.load(Ordering::SeqCst) {
+                CONTROL_STOP => "stop",
+                CONTROL_RESUME => "resume",
+                _ => "none",
+            },
         },
     });
     match shared.mode {
@@ -390,7 +395,11 @@ fn status(shared: &Shared) -> Value {
                 "stop": a.decision.map(|d| d.is_stop()),
                 "reason": a.decision.map(|d| d.reason.to_string()),
                 "last_sent": a.sent.as_ref().map(command_text),
-                "paused": a.paused,
+                "paused": match shared.operator_state.load(Ordering::SeqCst) {
+                    CONTROL_STOP => true,
+                    CONTROL_RESUME => false,
+                    _ => a.paused,
+                },
                 "robot": robot_text(a.robot),
                 "timings_ms": {
                     "rectify": ms(a.timings.rectify),

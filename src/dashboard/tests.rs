@@ -312,8 +312,14 @@ fn control_needs_the_configured_token() {
     // Header ...
     let (code, _) = post(d.addr(), "/stop", Some(TOKEN), "");
     assert_eq!(code, 200);
+    assert_eq!(status(d.addr())["operator"]["pending"], true);
     assert_eq!(p.take_control(), Some(true));
     assert_eq!(p.take_control(), None, "taken once");
+    // Once the agent took it, the page shows the stop even before the next frame.
+    let s = status(d.addr());
+    assert_eq!(s["agent"]["paused"], true);
+    assert_eq!(s["operator"]["taken"], "stop");
+    assert_eq!(s["operator"]["pending"], false);
     // ... or form field (URL-encoded).
     let (code, _) = post(d.addr(), "/resume", None, "token=s3cret%2Dtoken");
     assert_eq!(code, 200);
