@@ -145,6 +145,12 @@ pub struct FrameEvent<'a> {
     /// Perceive + decide + act.
     pub e2e: Duration,
     pub robot: RobotState,
+    /// The run's counters after this frame.
+    pub stats: AgentStats,
+    /// The link's counters after this frame.
+    pub link: AgentCounters,
+    /// Whether an operator stop holds the robot.
+    pub paused: bool,
 }
 
 /// The agent: perceiver, decider and link, with the state that ties them together.
@@ -224,7 +230,10 @@ impl<L: CommandLink> Agent<L> {
         }
         self.paused = true;
         self.decider.reset();
-        self.request_stop();
+        // The operator's Stop always goes out, even to a robot believed idle.
+        if !matches!(self.in_flight, Some(Command::Stop)) {
+            self.start(Command::Stop);
+        }
     }
 
     /// Operator resume after [`Agent::pause`].
@@ -407,6 +416,9 @@ impl<L: CommandLink> Agent<L> {
             sent,
             e2e: t0.elapsed(),
             robot: self.robot,
+            stats: self.stats,
+            link: self.link.counters(),
+            paused: self.paused,
         }
     }
 
@@ -557,8 +569,26 @@ pub fn run<L: CommandLink>(
             None => {}
         }
         if !live && agent.settings.mode == Mode::Step {
-            // A recording only advances when asked: let the move finish first.
-            agent.wait_idle(Duration::from_secs(30));
+            // A recording only advances when asked: let the move finish first (at most 30 s),
+            // and hold the recording while an operator stop lasts, in short waits that keep
+            // answering the operator, so a Stop from the dashboard is sent at once.
+            let end = std::time::Instant::now() + Duration::from_secs(30);
+            while !quit.load(Ordering::Relaxed) {
+                if agent.in_flight.is_some() && std::time::Instant::now() < end {
+                    agent.wait_idle(Duration::from_millis(20));
+                } else if agent.paused && agent.in_flight.is_none() {
+                    std::thread::sleep(Duration::from_millis(20));
+                    agent.service_link();
+                    sd.watchdog();
+                } else {
+                    break;
+                }
+                match control() {
+                    Some(true) => agent.pause(),
+                    Some(false) => agent.resume(),
+                    None => {}
+                }
+            }
         }
         agent.service_link();
         match feed.next(&mut frame, Duration::from_millis(100)) {
