@@ -85,8 +85,21 @@ pub fn open(
             // Camera recordings hold raw frames; simulated ones are rectified by construction.
             let raw =
                 meta.source == crate::session::SourceKind::V4l || meta.rig.calibration.is_some();
+            // Played at its own pace in continuous mode, a recording behaves like a camera:
+            // frames keep coming while the agent thinks (only the newest is used) and the
+            // loop never sleeps inside the source, so operator commands are seen at once.
+            let feed: Box<dyn FrameFeed> = if continuous && !fast {
+                Box::new(LatestFeed::spawn(
+                    src,
+                    rig.width as usize,
+                    rig.height as usize,
+                    clock,
+                ))
+            } else {
+                Box::new(InlineFeed::new(src, clock))
+            };
             Ok(Opened {
-                feed: Box::new(InlineFeed::new(src, clock)),
+                feed,
                 rig,
                 needs_rectification: raw,
             })

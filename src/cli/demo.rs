@@ -85,6 +85,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     if let Some(m) = args.mode {
         cfg.agent.mode = m;
     }
+    // The bundled walk was recorded one pair per move (1.3 s apart): at its own pace that gap
+    // is not a lost camera.
+    cfg.agent.frame_timeout_ms = cfg.agent.frame_timeout_ms.max(3000);
     cfg.models.classifier = resolve(&cfg.models.classifier);
     cfg.models.segmenter = resolve(&cfg.models.segmenter);
     let session = resolve(&args.session);
@@ -149,7 +152,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         &cfg,
         clock.clone(),
         fast,
-        false,
+        cfg.agent.mode == Mode::Continuous,
     )
     .context("opening the demo session")?;
     let transport = UdpTransport::bind("127.0.0.1:0").context("binding a loopback port")?;
