@@ -27,16 +27,24 @@ OUTPUT_NAME = "probs"
 QUANTISED_OPS = ["Conv", "MatMul", "MaxPool"]
 
 
-def export_float(model: torch.nn.Module, path: Path, side: int = 101) -> None:
+def export_float(
+    model: torch.nn.Module,
+    path: Path,
+    side: int = 101,
+    channels: int = 1,
+    input_name: str = INPUT_NAME,
+    output_name: str = OUTPUT_NAME,
+) -> None:
+    """Float ONNX with the fixed input `input_name` (1 x channels x side x side)."""
     model = model.eval()
-    dummy = torch.zeros(1, 1, side, side)
+    dummy = torch.zeros(1, channels, side, side)
     path.parent.mkdir(parents=True, exist_ok=True)
     torch.onnx.export(
         model,
         (dummy,),
         str(path),
-        input_names=[INPUT_NAME],
-        output_names=[OUTPUT_NAME],
+        input_names=[input_name],
+        output_names=[output_name],
         opset_version=OPSET,
         dynamo=False,
         do_constant_folding=True,
@@ -44,6 +52,39 @@ def export_float(model: torch.nn.Module, path: Path, side: int = 101) -> None:
     m = onnx.load(str(path))
     onnx.checker.check_model(m)
     check_standard_ops(m, path)
+
+
+def constants_to_initializers(path: Path) -> None:
+    """Rewrites `path` with every `Constant` node turned into an initializer, and every
+    `Identity` of an initializer (the TorchScript exporter's way of sharing equal folded conv
+    biases) into a copy of it: onnxruntime's quantiser needs each Conv's bias and each Clip's
+    bounds as initializers of their own. The function computed is unchanged."""
+    from onnx import numpy_helper
+
+    m = onnx.load(str(path))
+    inits = {i.name: i for i in m.graph.initializer}
+    keep = []
+    for n in m.graph.node:
+        if n.op_type == "Constant" and len(n.attribute) == 1 and n.attribute[0].name == "value":
+            t = onnx.TensorProto()
+            t.CopyFrom(n.attribute[0].t)
+            t.name = n.output[0]
+            m.graph.initializer.append(t)
+            inits[t.name] = t
+        elif n.op_type == "Identity" and n.input[0] in inits:
+            t = numpy_helper.from_array(numpy_helper.to_array(inits[n.input[0]]), n.output[0])
+            m.graph.initializer.append(t)
+            inits[t.name] = t
+        else:
+            keep.append(n)
+    del m.graph.node[:]
+    m.graph.node.extend(keep)
+    used = {i for n in m.graph.node for i in n.input} | {o.name for o in m.graph.output}
+    unused = [i for i in m.graph.initializer if i.name not in used]
+    for i in unused:
+        m.graph.initializer.remove(i)
+    onnx.checker.check_model(m)
+    onnx.save(m, str(path))
 
 
 def check_standard_ops(m: onnx.ModelProto, path: Path) -> None:
@@ -64,18 +105,21 @@ def op_histogram(path: Path) -> dict[str, int]:
 
 
 class _Reader:
-    """onnxruntime CalibrationDataReader over preprocessed uint8 masks (N x 101 x 101)."""
+    """onnxruntime CalibrationDataReader over preprocessed uint8 masks (N x 101 x 101, fed as
+    v / 255), or over ready network inputs (float32, N x C x H x W, fed one at a time)."""
 
-    def __init__(self, masks_u8: np.ndarray) -> None:
+    def __init__(self, masks_u8: np.ndarray, input_name: str = INPUT_NAME) -> None:
         self.masks = masks_u8
+        self.input_name = input_name
         self.i = 0
 
     def get_next(self):
         if self.i >= len(self.masks):
             return None
-        x = (self.masks[self.i].astype(np.float32) / 255.0)[None, None]
+        m = self.masks[self.i]
+        x = m[None].astype(np.float32) if m.dtype == np.float32 else (m.astype(np.float32) / 255.0)[None, None]
         self.i += 1
-        return {INPUT_NAME: x}
+        return {self.input_name: x}
 
     def rewind(self) -> None:
         self.i = 0
@@ -85,9 +129,14 @@ def quantise(
     float_path: Path, int8_path: Path, calibration_u8: np.ndarray, per_channel: bool = True, qdq: bool = False,
     reduce_range: bool = False,
     exclude: tuple[str, ...] = (),
+    input_name: str = INPUT_NAME,
+    op_types: list[str] | None = None,
+    required: tuple[str, ...] = ("QLinearConv", "QLinearMatMul"),
 ) -> None:
-    """Static int8 quantisation. `qdq=True` writes QDQ format instead, only as a negative test
-    fixture (tract loads it but computes in float)."""
+    """Static int8 quantisation. `calibration_u8` holds uint8 masks (the classifier) or float32
+    network inputs (N x C x H x W). `op_types` are the ops to quantise (default
+    `QUANTISED_OPS`); `required` the QLinear ops the result must contain. `qdq=True` writes QDQ
+    format instead, only as a negative test fixture (tract loads it but computes in float)."""
     from onnxruntime.quantization import CalibrationMethod, QuantFormat, QuantType, quantize_static
     from onnxruntime.quantization.shape_inference import quant_pre_process
 
@@ -98,9 +147,9 @@ def quantise(
         quantize_static(
             str(pre),
             str(int8_path),
-            _Reader(calibration_u8),
+            _Reader(calibration_u8, input_name),
             quant_format=QuantFormat.QDQ if qdq else QuantFormat.QOperator,
-            op_types_to_quantize=QUANTISED_OPS,
+            op_types_to_quantize=op_types or QUANTISED_OPS,
             per_channel=per_channel,
             reduce_range=reduce_range,
             nodes_to_exclude=list(exclude),
@@ -121,7 +170,7 @@ def quantise(
     onnx.checker.check_model(m)
     check_standard_ops(m, int8_path)
     hist = op_histogram(int8_path)
-    for op in () if qdq else ("QLinearConv", "QLinearMatMul"):
+    for op in () if qdq else required:
         if hist.get(op, 0) == 0:
             raise RuntimeError(f"{int8_path}: quantisation produced no {op} (ops: {hist})")
 
