@@ -58,6 +58,7 @@ pub mod link;
 pub mod nav;
 pub mod nn;
 pub mod rig;
+pub mod segment;
 pub mod session;
 pub mod sim;
 pub mod source;

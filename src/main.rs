@@ -17,6 +17,8 @@ struct Cli {
 enum Command {
     /// Classify floor masks into Left / Straight / Right / Blocked.
     Classify(cli::classify::Args),
+    /// Segment the floor in RGB images and write each mask as PNG.
+    Segment(cli::segment::Args),
     /// Score a pipeline on labelled class folders (accuracy, recall, confusion matrix).
     Eval(cli::eval::Args),
     /// Print the documented default configuration or check a config file.
@@ -51,6 +53,7 @@ fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result: anyhow::Result<std::process::ExitCode> = match cli.command {
         Command::Classify(args) => cli::classify::run(args),
+        Command::Segment(args) => cli::segment::run(args),
         Command::Eval(args) => cli::eval::run(args),
         Command::Config(a) => cli::config::run(a),
         Command::Keygen(args) => cli::keygen::run(args),

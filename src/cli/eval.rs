@@ -1,4 +1,4 @@
-//! `navcam eval --data DIR [--pipeline NAME] [--model M] [--confusion-png P]`: scores a pipeline
+//! `navcam eval --data DIR [--pipeline NAME] [--model M] [--segmenter M] [--confusion-png P]`: scores a pipeline
 //! on labelled class folders. Prints accuracy, recall per class and the confusion matrix, writes
 //! the matrix as a PNG on request, and ends with one JSON line (`accuracy`, `per_class_recall`,
 //! `confusion`, `n`).
@@ -17,12 +17,17 @@ pub struct Args {
     #[arg(long)]
     data: PathBuf,
     /// Which pipeline makes the predictions. `mask-gt`: the classifier on each sample's
-    /// ground-truth floor mask (*.floor.png). The default becomes the whole agent once it exists.
+    /// ground-truth floor mask (*.floor.png); `seg`: the floor
+    /// segmenter on the left image (*.left.png), then the classifier on its mask. The default
+    /// becomes the whole agent once it exists.
     #[arg(long, default_value = "mask-gt", value_parser = parse_pipeline)]
     pipeline: PipelineKind,
     /// The direction classifier's model.
     #[arg(long, default_value = DEFAULT_MODEL)]
     model: PathBuf,
+    /// The floor segmenter's model (pipeline `seg`).
+    #[arg(long, default_value = navcam::segment::DEFAULT_MODEL)]
+    segmenter: PathBuf,
     /// Write the confusion matrix as a PNG here.
     #[arg(long)]
     confusion_png: Option<PathBuf>,
@@ -39,6 +44,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let samples = eval::read_class_folders(&args.data)?;
     let config = PipelineConfig {
         classifier_model: args.model.clone(),
+        segmenter_model: args.segmenter.clone(),
     };
     let mut pipeline = eval::build(args.pipeline, &config)
         .with_context(|| format!("building pipeline {}", args.pipeline))?;

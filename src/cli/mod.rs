@@ -8,5 +8,6 @@ pub mod doctor;
 pub mod eval;
 pub mod keygen;
 pub mod robot_sim;
+pub mod segment;
 pub mod send;
 pub mod sim;

@@ -15,8 +15,9 @@ pub use dataset::{Sample, read_class_folders};
 
 use crate::classify::{Classifier, ClassifyError, NUM_CLASSES, Probabilities, top_label};
 use crate::image::Gray;
-use crate::imageio::{ImageIoError, read_gray};
+use crate::imageio::{ImageIoError, read_gray, read_rgb};
 use crate::nav::Label;
+use crate::segment::{SegmentError, Segmenter};
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::fmt;
@@ -48,6 +49,8 @@ pub enum EvalError {
     Image(#[from] ImageIoError),
     #[error(transparent)]
     Classify(#[from] ClassifyError),
+    #[error(transparent)]
+    Segment(#[from] SegmentError),
     #[error("unknown pipeline {name:?} (available: {available})")]
     UnknownPipeline { name: String, available: String },
 }
@@ -65,21 +68,28 @@ pub trait Pipeline {
 pub enum PipelineKind {
     /// The direction classifier on each sample's ground-truth floor mask (`*.floor.png`).
     MaskGt,
+    /// The floor segmenter on the left image, then the classifier on its mask (the thesis's
+    /// segmentation -> PanoNavi pipeline, monocular).
+    Seg,
 }
 
 impl PipelineKind {
     /// Every pipeline, in the order `--help` lists them.
-    pub const ALL: [PipelineKind; 1] = [PipelineKind::MaskGt];
+    pub const ALL: [PipelineKind; 2] = [PipelineKind::MaskGt, PipelineKind::Seg];
 
     pub fn name(self) -> &'static str {
         match self {
             PipelineKind::MaskGt => "mask-gt",
+            PipelineKind::Seg => "seg",
         }
     }
 
     pub fn describe(self) -> &'static str {
         match self {
             PipelineKind::MaskGt => "the classifier on the ground-truth floor mask (*.floor.png)",
+            PipelineKind::Seg => {
+                "the floor segmenter on the left image (*.left.png), then the classifier on its mask"
+            }
         }
     }
 
@@ -112,12 +122,15 @@ impl FromStr for PipelineKind {
 pub struct PipelineConfig {
     /// The direction classifier's ONNX model.
     pub classifier_model: PathBuf,
+    /// The floor segmenter's ONNX model.
+    pub segmenter_model: PathBuf,
 }
 
 impl Default for PipelineConfig {
     fn default() -> Self {
         PipelineConfig {
             classifier_model: PathBuf::from(crate::classify::DEFAULT_MODEL),
+            segmenter_model: PathBuf::from(crate::segment::DEFAULT_MODEL),
         }
     }
 }
@@ -126,7 +139,50 @@ impl Default for PipelineConfig {
 pub fn build(kind: PipelineKind, config: &PipelineConfig) -> Result<Box<dyn Pipeline>, EvalError> {
     Ok(match kind {
         PipelineKind::MaskGt => Box::new(MaskGt::new(&config.classifier_model)?),
+        PipelineKind::Seg => Box::new(Seg::new(&config.segmenter_model, &config.classifier_model)?),
     })
+}
+
+/// `seg`: the floor segmenter on the sample's left image, then the classifier on the mask.
+pub struct Seg {
+    segmenter: Segmenter,
+    classifier: Classifier,
+    mask: Gray,
+}
+
+impl Seg {
+    /// Loads both models (the segmenter first, so a missing classifier is reported after the
+    /// segmenter has been checked).
+    pub fn new(segmenter: &Path, classifier: &Path) -> Result<Seg, EvalError> {
+        Ok(Seg {
+            segmenter: Segmenter::load(segmenter)?,
+            classifier: Classifier::load(classifier)?,
+            mask: Gray::default(),
+        })
+    }
+
+    /// The mask of the last sample.
+    pub fn mask(&self) -> &Gray {
+        &self.mask
+    }
+}
+
+impl Pipeline for Seg {
+    fn name(&self) -> &'static str {
+        PipelineKind::Seg.name()
+    }
+
+    fn predict(&mut self, sample: &Sample) -> Result<Probabilities, EvalError> {
+        let path = sample.left.as_ref().ok_or(EvalError::MissingPart {
+            id: sample.id.clone(),
+            label: sample.label,
+            what: "left image (*.left.png)",
+            pipeline: "seg",
+        })?;
+        let rgb = read_rgb(path)?;
+        self.segmenter.segment(&rgb, &mut self.mask)?;
+        Ok(self.classifier.classify(&self.mask)?)
+    }
 }
 
 /// `mask-gt`: the classifier on the sample's ground-truth floor mask.
@@ -318,6 +374,7 @@ mod tests {
             "mask-gt".parse::<PipelineKind>().unwrap(),
             PipelineKind::MaskGt
         );
+        assert_eq!("seg".parse::<PipelineKind>().unwrap(), PipelineKind::Seg);
         let err = "segnet".parse::<PipelineKind>().unwrap_err().to_string();
         assert!(err.contains("segnet") && err.contains("mask-gt"), "{err}");
     }

@@ -1,0 +1,333 @@
+"""Training, evaluation and int8 export of navcam's floor segmenter (`FloorSegNet`, see
+`segnet.py`), from simulator class folders (`DIR/{Left,Straight,Right,Blocked}/NNNN.left.png` +
+`NNNN.floor.png`, the layout of `navcam sim dataset`).
+
+    python -m models.train.segment train --data /work/data/train --side 128 --max-minutes 35 \
+        --out models/build/segment
+    python -m models.train.segment eval --model models/build/segment/segment_int8.onnx \
+        --data /work/data/test
+    python -m models.train.segment export --ckpt models/build/segment/segment.pt \
+        --data /work/data/train --out models/segment_int8.onnx
+
+Frames are letterboxed exactly as `crate::segment` does (`letterbox.py`); the loss is binary
+cross-entropy over the content rectangle only (the grey padding is ignored), at the network's
+output stride (the mask box-filtered to the output grid, i.e. a soft target).
+
+Appearance randomisation (the check uses another renderer and real photographs): per sample,
+random brightness / contrast / gamma / saturation, hue rotation, per-channel gains (white
+balance), Gaussian blur, Gaussian + salt noise, JPEG re-encoding at quality 20..95, and
+horizontal flips; plus mild geometry (random crop of 80..100 % of the frame, resized back).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import cv2
+import onnx
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from . import export as ex
+from .letterbox import content_rect, letterbox_mask, letterbox_u8, normalise, prob_to_mask
+from .segnet import FloorSegNet, macs
+
+CLASSES = ("Left", "Straight", "Right", "Blocked")
+INPUT_NAME = "rgb"
+OUTPUT_NAME = "floor"
+
+
+def list_samples(root: Path) -> list[tuple[Path, Path]]:
+    out = []
+    for c in CLASSES:
+        d = root / c
+        if not d.is_dir():
+            continue
+        for p in sorted(d.glob("*.left.png")):
+            f = p.with_name(p.name.replace(".left.png", ".floor.png"))
+            if f.exists():
+                out.append((p, f))
+    if not out:
+        raise SystemExit(f"{root}: no NNNN.left.png + NNNN.floor.png samples in class folders")
+    return out
+
+
+def load_all(pairs, limit: int | None = None, seed: int = 0):
+    """RGB frames (N x H x W x 3 uint8) and floor masks (N x H x W uint8)."""
+    if limit is not None and limit < len(pairs):
+        idx = np.random.default_rng(seed).choice(len(pairs), limit, replace=False)
+        pairs = [pairs[i] for i in sorted(idx)]
+    rgb, mask = [], []
+    for p, f in pairs:
+        rgb.append(cv2.cvtColor(cv2.imread(str(p), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB))
+        mask.append(cv2.imread(str(f), cv2.IMREAD_GRAYSCALE))
+    return np.stack(rgb), np.stack(mask)
+
+
+# ---------------------------------------------------------------- augmentation
+
+
+def _hsv_jitter(img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    hsv = cv2.cvtColor(img, cv2.COLOR_RGB2HSV).astype(np.float32)
+    hsv[..., 0] = (hsv[..., 0] + rng.uniform(-90, 90)) % 180 if rng.random() < 0.7 else hsv[..., 0]
+    hsv[..., 1] = np.clip(hsv[..., 1] * rng.uniform(0.2, 1.6), 0, 255)
+    return cv2.cvtColor(hsv.astype(np.uint8), cv2.COLOR_HSV2RGB)
+
+
+def augment(img: np.ndarray, mask: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """One randomised copy of (frame, mask); both stay at the frame's size."""
+    h, w = mask.shape
+    if rng.random() < 0.5:
+        img, mask = img[:, ::-1], mask[:, ::-1]
+    if rng.random() < 0.5:
+        s = rng.uniform(0.8, 1.0)
+        cw, ch = int(round(w * s)), int(round(h * s))
+        x0, y0 = rng.integers(0, w - cw + 1), rng.integers(0, h - ch + 1)
+        img = cv2.resize(np.ascontiguousarray(img[y0 : y0 + ch, x0 : x0 + cw]), (w, h), interpolation=cv2.INTER_LINEAR)
+        mask = cv2.resize(np.ascontiguousarray(mask[y0 : y0 + ch, x0 : x0 + cw]), (w, h), interpolation=cv2.INTER_LINEAR)
+    img = np.ascontiguousarray(img)
+    mask = np.ascontiguousarray(mask)
+    if rng.random() < 0.8:
+        img = _hsv_jitter(img, rng)
+    x = img.astype(np.float32)
+    if rng.random() < 0.5:  # white balance
+        x *= rng.uniform(0.7, 1.3, 3)[None, None]
+    if rng.random() < 0.8:  # contrast / brightness
+        m = x.mean()
+        x = (x - m) * rng.uniform(0.5, 1.5) + m + rng.uniform(-60, 60)
+    if rng.random() < 0.3:  # gamma
+        x = 255.0 * (np.clip(x, 0, 255) / 255.0) ** rng.uniform(0.6, 1.6)
+    if rng.random() < 0.3:  # vertical illumination gradient / vignetting
+        yy = np.linspace(-1, 1, h, dtype=np.float32)[:, None, None]
+        x = x * (1 + rng.uniform(-0.3, 0.3) * yy)
+    if rng.random() < 0.4:
+        x = cv2.GaussianBlur(x, (0, 0), rng.uniform(0.3, 1.8))
+    if rng.random() < 0.5:
+        x = x + rng.normal(0, rng.uniform(2, 14), x.shape).astype(np.float32)
+    img = np.clip(x, 0, 255).astype(np.uint8)
+    if rng.random() < 0.6:
+        ok, buf = cv2.imencode(".jpg", img[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, int(rng.integers(20, 96))])
+        img = cv2.imdecode(buf, cv2.IMREAD_COLOR)[..., ::-1]
+    return np.ascontiguousarray(img), mask
+
+
+def make_batch(rgb, mask, idx, side, grid, rng, aug: bool):
+    xs, ys, vs = [], [], []
+    for i in idx:
+        im, m = (augment(rgb[i], mask[i], rng) if aug else (rgb[i], mask[i]))
+        xs.append(letterbox_u8(im, side))
+        sq, valid = letterbox_mask(m, side)
+        f = side // grid
+        ys.append(sq.reshape(grid, f, grid, f).mean((1, 3)) / 255.0)
+        vs.append(valid.reshape(grid, f, grid, f).mean((1, 3)))
+    x = torch.from_numpy(normalise(np.stack(xs)))
+    y = torch.from_numpy(np.stack(ys).astype(np.float32))[:, None]
+    v = torch.from_numpy(np.stack(vs).astype(np.float32))[:, None]
+    return x, y, v
+
+
+# ---------------------------------------------------------------- scoring
+
+
+def iou_counts(pred: np.ndarray, truth: np.ndarray) -> tuple[int, int]:
+    p, t = pred >= 128, truth >= 128
+    return int((p & t).sum()), int((p | t).sum())
+
+
+def predict_torch(model, rgb, side):
+    x = torch.from_numpy(normalise(letterbox_u8(rgb, side)[None]))
+    with torch.no_grad():
+        return model(x)[0, 0].numpy()
+
+
+def evaluate_masks(predict, rgb, mask, side) -> dict:
+    inter = union = 0
+    per = []
+    for im, m in zip(rgb, mask):
+        prob = predict(im)
+        pm = prob_to_mask(prob, m.shape[1], m.shape[0], side)
+        i, u = iou_counts(pm, m)
+        inter += i
+        union += u
+        per.append(i / u if u else 1.0)
+    return {"iou": inter / max(union, 1), "mean_iou": float(np.mean(per)), "n": len(per)}
+
+
+# ---------------------------------------------------------------- training
+
+
+def train(args) -> None:
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(args.seed)
+    rng = np.random.default_rng(args.seed)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    pairs = list_samples(Path(args.data))
+    t0 = time.time()
+    rgb, mask = load_all(pairs, args.limit, args.seed)
+    print(f"loaded {len(rgb)} samples in {time.time() - t0:.0f}s", flush=True)
+    perm = rng.permutation(len(rgb))
+    n_val = min(200, len(rgb) // 10)
+    val_idx, tr_idx = perm[:n_val], perm[n_val:]
+    model = FloorSegNet(blocks=args.blocks, skip=args.skip, width=args.width)
+    grid = args.side // model.out_stride
+    print(f"blocks={args.blocks} skip={args.skip} width={args.width} side={args.side} grid={grid} "
+          f"MACs={macs(model, args.side) / 1e6:.1f}M params={sum(p.numel() for p in model.parameters())}", flush=True)
+    model.sigmoid = False
+    opt = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=1e-4)
+    deadline = t0 + args.max_minutes * 60
+    steps_per_epoch = len(tr_idx) // args.batch
+    total_steps = args.epochs * steps_per_epoch
+    step = 0
+    t_start = time.time()
+    best = -1.0
+    log = []
+    for epoch in range(args.epochs):
+        model.train()
+        order = rng.permutation(tr_idx)
+        losses = []
+        for b in range(steps_per_epoch):
+            frac = max(step / total_steps, (time.time() - t_start) / (deadline - t_start))
+            lr = args.lr * 0.5 * (1 + np.cos(np.pi * min(frac, 1.0)))
+            for g in opt.param_groups:
+                g["lr"] = lr
+            x, y, v = make_batch(rgb, mask, order[b * args.batch : (b + 1) * args.batch], args.side, grid, rng, True)
+            z = model.logits(x)
+            loss = (F.binary_cross_entropy_with_logits(z, y, reduction="none") * v).sum() / v.sum()
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            losses.append(float(loss.detach()))
+            step += 1
+            if time.time() > deadline:
+                break
+        model.eval()
+        model.sigmoid = True
+        r = evaluate_masks(lambda im: predict_torch(model, im, args.side), rgb[val_idx], mask[val_idx], args.side)
+        model.sigmoid = False
+        rec = {"epoch": epoch, "steps": step, "loss": float(np.mean(losses)), "val_iou": r["iou"],
+               "minutes": (time.time() - t0) / 60}
+        log.append(rec)
+        print(json.dumps(rec), flush=True)
+        if r["iou"] > best:
+            best = r["iou"]
+            torch.save({"state": model.state_dict(), "cfg": vars(args)}, out / "segment.pt")
+        if time.time() > deadline:
+            print("time limit reached", flush=True)
+            break
+    (out / "train_log.json").write_text(json.dumps(log, indent=1))
+
+
+def load_ckpt(path: Path) -> tuple[FloorSegNet, dict]:
+    ck = torch.load(str(path), map_location="cpu", weights_only=False)
+    cfg = ck["cfg"]
+    model = FloorSegNet(blocks=cfg["blocks"], skip=cfg["skip"], width=cfg["width"], pretrained=False)
+    model.load_state_dict(ck["state"])
+    model.sigmoid = True
+    return model.eval(), cfg
+
+
+def export(args) -> None:
+    torch.set_num_threads(args.threads)
+    model, cfg = load_ckpt(Path(args.ckpt))
+    side = cfg["side"]
+    out = Path(args.out)
+    flt = out.with_name(out.name.replace("_int8", "_float")) if "_int8" in out.name else out.with_suffix(".float.onnx")
+    if args.float_out:
+        flt = Path(args.float_out)
+    ex.export_float(model, flt, side=side, channels=3, input_name=INPUT_NAME, output_name=OUTPUT_NAME)
+    ex.constants_to_initializers(flt)
+    pairs = list_samples(Path(args.data))
+    rgb, _ = load_all(pairs, args.calib, seed=123)
+    rng = np.random.default_rng(5)
+    calib = []
+    for i, im in enumerate(rgb):
+        if i % 2:
+            im, _ = augment(im, np.zeros(im.shape[:2], np.uint8), rng)
+        calib.append(normalise(letterbox_u8(im, side)))
+    calib = np.stack(calib).astype(np.float32)
+    exclude = ()
+    if args.depthwise == "float":
+        g = onnx.load(str(flt))
+        exclude = tuple(
+            n.name for n in g.graph.node
+            if n.op_type == "Conv" and any(a.name == "group" and a.i > 1 for a in n.attribute)
+        )
+    ex.quantise(flt, out, calib, input_name=INPUT_NAME, op_types=["Conv", "Clip", "Relu"],
+                required=("QLinearConv",), per_channel=args.per_channel, exclude=exclude)
+    print(json.dumps({"float": str(flt), "int8": str(out), "ops": ex.op_histogram(out),
+                      "bytes": out.stat().st_size, "sha256": ex.sha256(out)}))
+
+
+def run_ort(path: Path, side: int):
+    import onnxruntime as ort
+
+    so = ort.SessionOptions()
+    so.intra_op_num_threads = 1
+    sess = ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
+    return lambda im: sess.run(None, {INPUT_NAME: normalise(letterbox_u8(im, side)[None])})[0][0, 0]
+
+
+def evaluate(args) -> None:
+    pairs = list_samples(Path(args.data))
+    rgb, mask = load_all(pairs, args.limit, seed=1)
+    if args.model.endswith(".pt"):
+        torch.set_num_threads(args.threads)
+        model, cfg = load_ckpt(Path(args.model))
+        side = cfg["side"]
+        pred = lambda im: predict_torch(model, im, side)  # noqa: E731
+    else:
+        import onnx
+
+        m = onnx.load(args.model)
+        side = m.graph.input[0].type.tensor_type.shape.dim[2].dim_value
+        pred = run_ort(Path(args.model), side)
+    r = evaluate_masks(pred, rgb, mask, side)
+    r.update({"model": args.model, "data": args.data, "side": side})
+    print(json.dumps(r))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    t = sub.add_parser("train")
+    t.add_argument("--data", required=True)
+    t.add_argument("--out", default="models/build/segment")
+    t.add_argument("--side", type=int, default=128)
+    t.add_argument("--blocks", type=int, default=5)
+    t.add_argument("--skip", type=int, default=3)
+    t.add_argument("--width", type=int, default=16)
+    t.add_argument("--batch", type=int, default=32)
+    t.add_argument("--lr", type=float, default=3e-3)
+    t.add_argument("--epochs", type=int, default=12)
+    t.add_argument("--max-minutes", type=float, default=35)
+    t.add_argument("--limit", type=int, default=None)
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--threads", type=int, default=1)
+    e = sub.add_parser("export")
+    e.add_argument("--ckpt", required=True)
+    e.add_argument("--data", required=True)
+    e.add_argument("--out", default="models/segment_int8.onnx")
+    e.add_argument("--float-out", default=None)
+    e.add_argument("--calib", type=int, default=200)
+    e.add_argument("--depthwise", choices=["float", "int8"], default="float",
+                   help="float: keep depthwise convs in float (tract runs int8 depthwise convs "
+                        "through im2col, several times slower than its float depthwise kernel)")
+    e.add_argument("--per-channel", action="store_true",
+                   help="per-channel weight scales (default per-tensor: fewer requantisation passes in tract)")
+    e.add_argument("--threads", type=int, default=1)
+    v = sub.add_parser("eval")
+    v.add_argument("--model", required=True)
+    v.add_argument("--data", required=True)
+    v.add_argument("--limit", type=int, default=None)
+    v.add_argument("--threads", type=int, default=1)
+    a = ap.parse_args()
+    {"train": train, "export": export, "eval": evaluate}[a.cmd](a)
+
+
+if __name__ == "__main__":
+    main()
