@@ -267,13 +267,39 @@ pub fn check_classifier(path: &Path) -> Check {
     }
 }
 
-/// Checks the models named in the config. The segmenter has no loader in navcam yet
-/// (issue 6): its file is checked for being an ONNX model tract can load.
+/// Checks the models named in the config, each with its own loader.
 pub fn check_models(cfg: &Config) -> Vec<Check> {
     vec![
         check_classifier(&cfg.models.classifier),
-        check_model("segmenter", &cfg.models.segmenter),
+        check_segmenter(&cfg.models.segmenter),
     ]
+}
+
+/// Checks the floor segmenter with its own loader (shape, optimisation, a warm-up run that
+/// must give probabilities) and counts the convolutions that run on int8 kernels.
+pub fn check_segmenter(path: &Path) -> Check {
+    let name = "model segmenter";
+    if !path.is_file() {
+        return Check::fail(name, format!("{} not found", path.display()));
+    }
+    let t = Instant::now();
+    match crate::segment::Segmenter::load(path) {
+        Ok(s) => {
+            let int8 = s.ops().iter().filter(|o| o.is_int8_compute()).count();
+            let float = s.ops().iter().filter(|o| o.is_float_compute()).count();
+            Check::ok(
+                name,
+                format!(
+                    "{} loads and runs ({}x{} input; {int8} int8 and {float} float convolutions) in {:.2} s",
+                    path.display(),
+                    s.input_side(),
+                    s.input_side(),
+                    t.elapsed().as_secs_f64()
+                ),
+            )
+        }
+        Err(e) => Check::fail(name, e.to_string()),
+    }
 }
 
 /// Sends authenticated Heartbeats to `robot` and waits for a Status (up to `tries` tries of
@@ -437,6 +463,19 @@ mod tests {
         assert!(c.detail.contains("int8"), "{c}");
         let c = check_model("segmenter", &m);
         assert_eq!(c.verdict, Verdict::Ok, "{c}");
+        // The classifier is not a segmenter: its own loader refuses it, naming the file.
+        let c = check_segmenter(&m);
+        assert_eq!(c.verdict, Verdict::Fail, "{c}");
+        assert!(c.detail.contains("classifier_standin_int8.onnx"), "{c}");
+    }
+
+    #[test]
+    fn the_committed_segmenter_loads_on_int8_kernels() {
+        let m =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(crate::segment::DEFAULT_MODEL);
+        let c = check_segmenter(&m);
+        assert_eq!(c.verdict, Verdict::Ok, "{c}");
+        assert!(!c.detail.contains(" 0 int8"), "{c}");
     }
 
     #[test]

@@ -27,7 +27,7 @@
 //! 3. **stereo** (`stereo`): a semi-global matcher gives disparity, then depth, the floor plane,
 //!    a stereo floor mask and the free distance per heading: the safety backup the thesis
 //!    asked for.
-//! 4. **segment** (`segment`): a small int8 network (tract) segments the free floor from the left
+//! 4. **segment** ([`segment`]): a small int8 network (tract) segments the free floor from the left
 //!    image alone.
 //! 5. **classify** ([`classify`]): the thesis's PanoNavi-style CNN classifies the floor mask into
 //!    Left / Straight / Right / Blocked.
