@@ -132,10 +132,12 @@ def quantise(
     input_name: str = INPUT_NAME,
     op_types: list[str] | None = None,
     required: tuple[str, ...] = ("QLinearConv", "QLinearMatMul"),
+    calibrate: str = "minmax",
 ) -> None:
     """Static int8 quantisation. `calibration_u8` holds uint8 masks (the classifier) or float32
     network inputs (N x C x H x W). `op_types` are the ops to quantise (default
-    `QUANTISED_OPS`); `required` the QLinear ops the result must contain. `qdq=True` writes QDQ
+    `QUANTISED_OPS`); `required` the QLinear ops the result must contain; `calibrate` the
+    activation range estimate (minmax, percentile, entropy). `qdq=True` writes QDQ
     format instead, only as a negative test fixture (tract loads it but computes in float)."""
     from onnxruntime.quantization import CalibrationMethod, QuantFormat, QuantType, quantize_static
     from onnxruntime.quantization.shape_inference import quant_pre_process
@@ -155,7 +157,8 @@ def quantise(
             nodes_to_exclude=list(exclude),
             activation_type=QuantType.QUInt8,
             weight_type=QuantType.QInt8,
-            calibrate_method=CalibrationMethod.MinMax,
+            calibrate_method={"minmax": CalibrationMethod.MinMax, "percentile": CalibrationMethod.Percentile,
+                              "entropy": CalibrationMethod.Entropy}[calibrate],
         )
     finally:
         pre.unlink(missing_ok=True)

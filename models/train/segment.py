@@ -174,6 +174,11 @@ def train(args) -> None:
     n_val = min(200, len(rgb) // 10)
     val_idx, tr_idx = perm[:n_val], perm[n_val:]
     model = FloorSegNet(blocks=args.blocks, skip=args.skip, width=args.width)
+    if args.init:
+        # The network is fully convolutional: weights trained at one input side fine-tune at
+        # another.
+        model.load_state_dict(torch.load(args.init, map_location="cpu", weights_only=False)["state"])
+        print(f"initialised from {args.init}", flush=True)
     grid = args.side // model.out_stride
     print(f"blocks={args.blocks} skip={args.skip} width={args.width} side={args.side} grid={grid} "
           f"MACs={macs(model, args.side) / 1e6:.1f}M params={sum(p.numel() for p in model.parameters())}", flush=True)
@@ -257,8 +262,10 @@ def export(args) -> None:
             n.name for n in g.graph.node
             if n.op_type == "Conv" and any(a.name == "group" and a.i > 1 for a in n.attribute)
         )
+    exclude = exclude + tuple(args.float_node)
     ex.quantise(flt, out, calib, input_name=INPUT_NAME, op_types=["Conv", "Clip", "Relu"],
-                required=("QLinearConv",), per_channel=args.per_channel, exclude=exclude)
+                required=("QLinearConv",), per_channel=args.per_channel, exclude=exclude,
+                calibrate=args.calibrate)
     print(json.dumps({"float": str(flt), "int8": str(out), "ops": ex.op_histogram(out),
                       "bytes": out.stat().st_size, "sha256": ex.sha256(out)}))
 
@@ -307,6 +314,7 @@ def main() -> None:
     t.add_argument("--max-minutes", type=float, default=35)
     t.add_argument("--limit", type=int, default=None)
     t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--init", default=None, help="start from this checkpoint (same blocks/skip/width)")
     t.add_argument("--threads", type=int, default=1)
     e = sub.add_parser("export")
     e.add_argument("--ckpt", required=True)
@@ -317,6 +325,9 @@ def main() -> None:
     e.add_argument("--depthwise", choices=["float", "int8"], default="float",
                    help="float: keep depthwise convs in float (tract runs int8 depthwise convs "
                         "through im2col, several times slower than its float depthwise kernel)")
+    e.add_argument("--float-node", action="append", default=[],
+                   help="keep this node in float (repeatable), e.g. /head/Conv")
+    e.add_argument("--calibrate", choices=["minmax", "percentile", "entropy"], default="minmax")
     e.add_argument("--per-channel", action="store_true",
                    help="per-channel weight scales (default per-tensor: fewer requantisation passes in tract)")
     e.add_argument("--threads", type=int, default=1)

@@ -353,6 +353,13 @@ mod tests {
     }
 
     #[test]
+    fn segmenter_can_move_to_another_thread() {
+        // The agent holds it behind `FloorSegmenter: Send`.
+        fn assert_send<T: Send>() {}
+        assert_send::<Segmenter>();
+    }
+
+    #[test]
     fn floor_iou_counts_overlap() {
         let a = Gray::from_vec(4, 1, vec![255, 255, 0, 0]).unwrap();
         let b = Gray::from_vec(4, 1, vec![255, 0, 255, 0]).unwrap();
