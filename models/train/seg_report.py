@@ -1,8 +1,8 @@
-"""Composes the segmenter's report image (`docs/segment_real.png`): each input image next to the
+"""Composes the segmenter's report image (`docs/segment_real.jpg`): each input image next to the
 floor mask `navcam segment` wrote for it, tinted green over the image, with a caption.
 
     navcam segment IMG... --out /tmp/masks
-    python -m models.train.seg_report --masks /tmp/masks --out docs/segment_real.png IMG...
+    python -m models.train.seg_report --masks /tmp/masks --out docs/segment_real.jpg IMG...
 
 Masks are read from `MASKS/<stem>.mask.png` (the names `navcam segment` writes); each panel is
 scaled to a height of `--height` pixels.
@@ -53,7 +53,7 @@ def main() -> None:
     for i, p in enumerate(panels):
         sheet.paste(p, ((i % cols) * (pw + 10), 22 + (i // cols) * (ph + 10)))
     a.out.parent.mkdir(parents=True, exist_ok=True)
-    sheet.save(a.out, optimize=True)
+    sheet.save(a.out, optimize=True, **({"quality": 85} if a.out.suffix.lower() in (".jpg", ".jpeg") else {}))
     print(f"wrote {a.out} ({sheet.width}x{sheet.height})")
 
 
