@@ -72,11 +72,22 @@ pub fn load_segmenter(path: &Path) -> Result<Option<Box<dyn FloorSegmenter>>, Bu
     if !path.exists() {
         return Ok(None);
     }
-    // TODO(segment merge): load `crate::segment::Segmenter` here.
-    Err(BuildError::Segmenter {
-        path: path.to_path_buf(),
-        reason: "this build has no segmenter yet".into(),
-    })
+    crate::segment::Segmenter::load(path)
+        .map(|s| Some(Box::new(s) as Box<dyn FloorSegmenter>))
+        .map_err(|e| BuildError::Segmenter {
+            path: path.to_path_buf(),
+            reason: e.to_string(),
+        })
+}
+
+impl FloorSegmenter for crate::segment::Segmenter {
+    fn segment(
+        &mut self,
+        left: &crate::image::Rgb,
+        mask: &mut crate::image::Gray,
+    ) -> Result<(), String> {
+        crate::segment::Segmenter::segment(self, left, mask).map_err(|e| e.to_string())
+    }
 }
 
 /// The rectifier and rig of a calibrated camera pair delivering `size` frames.

@@ -1,4 +1,5 @@
-//! `navcam eval --data DIR [--pipeline NAME] [--model M] [--config F] [--confusion-png P]`: scores a pipeline
+//! `navcam eval --data DIR [--pipeline NAME] [--model M] [--segmenter M] [--config F]
+//! [--confusion-png P]`: scores a pipeline
 //! on labelled class folders. Prints accuracy, recall per class and the confusion matrix, writes
 //! the matrix as a PNG on request, and ends with one JSON line (`accuracy`, `per_class_recall`,
 //! `confusion`, `n`).
@@ -28,6 +29,9 @@ pub struct Args {
     /// The agent's configuration (decide, stereo, models; see `navcam config --print-defaults`).
     #[arg(long)]
     config: Option<PathBuf>,
+    /// The floor segmenter's model (default: the config's [models] segmenter).
+    #[arg(long)]
+    segmenter: Option<PathBuf>,
     /// Write the confusion matrix as a PNG here.
     #[arg(long)]
     confusion_png: Option<PathBuf>,
@@ -51,6 +55,10 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             .model
             .clone()
             .unwrap_or_else(|| agent.models.classifier.clone()),
+        segmenter_model: args
+            .segmenter
+            .clone()
+            .unwrap_or_else(|| agent.models.segmenter.clone()),
         agent,
     };
     let mut pipeline = eval::build(args.pipeline, &config)

@@ -12,6 +12,7 @@ pub mod eval;
 pub mod keygen;
 pub mod robot_sim;
 pub mod run;
+pub mod segment;
 pub mod send;
 pub mod signals;
 pub mod sim;

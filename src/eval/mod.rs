@@ -15,8 +15,9 @@ pub use dataset::{Sample, read_class_folders};
 
 use crate::classify::{Classifier, ClassifyError, NUM_CLASSES, Probabilities, top_label};
 use crate::image::Gray;
-use crate::imageio::{ImageIoError, read_gray};
+use crate::imageio::{ImageIoError, read_gray, read_rgb};
 use crate::nav::Label;
+use crate::segment::{SegmentError, Segmenter};
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::fmt;
@@ -55,6 +56,8 @@ pub enum EvalError {
     },
     #[error("sample {id}: {reason}")]
     Sample { id: String, reason: String },
+    #[error(transparent)]
+    Segment(#[from] SegmentError),
     #[error("unknown pipeline {name:?} (available: {available})")]
     UnknownPipeline { name: String, available: String },
 }
@@ -78,16 +81,21 @@ pub enum PipelineKind {
     Agent,
     /// The direction classifier on each sample's ground-truth floor mask (`*.floor.png`).
     MaskGt,
+    /// The floor segmenter on the left image, then the classifier on its mask (the thesis's
+    /// segmentation -> PanoNavi pipeline, monocular).
+    Seg,
 }
 
 impl PipelineKind {
     /// Every pipeline, in the order `--help` lists them.
-    pub const ALL: [PipelineKind; 2] = [PipelineKind::Agent, PipelineKind::MaskGt];
+    pub const ALL: [PipelineKind; 3] =
+        [PipelineKind::Agent, PipelineKind::MaskGt, PipelineKind::Seg];
 
     pub fn name(self) -> &'static str {
         match self {
             PipelineKind::Agent => "agent",
             PipelineKind::MaskGt => "mask-gt",
+            PipelineKind::Seg => "seg",
         }
     }
 
@@ -97,6 +105,9 @@ impl PipelineKind {
                 "the agent's decision on the stereo pair (*.left.png + *.right.png)"
             }
             PipelineKind::MaskGt => "the classifier on the ground-truth floor mask (*.floor.png)",
+            PipelineKind::Seg => {
+                "the floor segmenter on the left image (*.left.png), then the classifier on its mask"
+            }
         }
     }
 
@@ -131,6 +142,8 @@ pub struct PipelineConfig {
     pub classifier_model: PathBuf,
     /// The agent's configuration (the `agent` pipeline; its classifier is `classifier_model`).
     pub agent: crate::config::Config,
+    /// The floor segmenter's ONNX model.
+    pub segmenter_model: PathBuf,
 }
 
 impl Default for PipelineConfig {
@@ -138,6 +151,7 @@ impl Default for PipelineConfig {
         PipelineConfig {
             classifier_model: PathBuf::from(crate::classify::DEFAULT_MODEL),
             agent: crate::config::Config::default(),
+            segmenter_model: PathBuf::from(crate::segment::DEFAULT_MODEL),
         }
     }
 }
@@ -159,7 +173,50 @@ pub fn build(kind: PipelineKind, config: &PipelineConfig) -> Result<Box<dyn Pipe
             Box::new(crate::agent::policy::AgentPipeline::new(perceiver, decider))
         }
         PipelineKind::MaskGt => Box::new(MaskGt::new(&config.classifier_model)?),
+        PipelineKind::Seg => Box::new(Seg::new(&config.segmenter_model, &config.classifier_model)?),
     })
+}
+
+/// `seg`: the floor segmenter on the sample's left image, then the classifier on the mask.
+pub struct Seg {
+    segmenter: Segmenter,
+    classifier: Classifier,
+    mask: Gray,
+}
+
+impl Seg {
+    /// Loads both models (the segmenter first, so a missing classifier is reported after the
+    /// segmenter has been checked).
+    pub fn new(segmenter: &Path, classifier: &Path) -> Result<Seg, EvalError> {
+        Ok(Seg {
+            segmenter: Segmenter::load(segmenter)?,
+            classifier: Classifier::load(classifier)?,
+            mask: Gray::default(),
+        })
+    }
+
+    /// The mask of the last sample.
+    pub fn mask(&self) -> &Gray {
+        &self.mask
+    }
+}
+
+impl Pipeline for Seg {
+    fn name(&self) -> &'static str {
+        PipelineKind::Seg.name()
+    }
+
+    fn predict(&mut self, sample: &Sample) -> Result<Probabilities, EvalError> {
+        let path = sample.left.as_ref().ok_or(EvalError::MissingPart {
+            id: sample.id.clone(),
+            label: sample.label,
+            what: "left image (*.left.png)",
+            pipeline: "seg",
+        })?;
+        let rgb = read_rgb(path)?;
+        self.segmenter.segment(&rgb, &mut self.mask)?;
+        Ok(self.classifier.classify(&self.mask)?)
+    }
 }
 
 /// `mask-gt`: the classifier on the sample's ground-truth floor mask.
@@ -351,6 +408,7 @@ mod tests {
             "mask-gt".parse::<PipelineKind>().unwrap(),
             PipelineKind::MaskGt
         );
+        assert_eq!("seg".parse::<PipelineKind>().unwrap(), PipelineKind::Seg);
         let err = "segnet".parse::<PipelineKind>().unwrap_err().to_string();
         assert!(err.contains("segnet") && err.contains("mask-gt"), "{err}");
     }
