@@ -27,7 +27,8 @@ pub enum MaskSource {
     Segmenter,
     /// The stereo floor mask (floor plane fitted to disparity).
     Stereo,
-    /// Floor where the segmenter says floor and stereo does not see an obstacle there.
+    /// Floor where the segmenter says floor and stereo does not see an obstacle there (a
+    /// really matched pixel off the floor plane; unmatched pixels keep the segmenter's answer).
     Fused,
 }
 
@@ -271,16 +272,20 @@ impl Perceiver {
             }
             MaskSource::Fused => match (seg_ok, stereo_ok) {
                 (true, true) => {
-                    // Floor only where the segmenter sees floor and stereo does not see
-                    // something standing on it (stereo says "not floor" with a match).
-                    for ((m, &s), &st) in self
+                    // Floor where the segmenter sees floor, except where stereo really
+                    // matched a point that is not on the floor (something standing on it).
+                    // Unmatched pixels (plain floor) keep the segmenter's answer.
+                    let kinds = self.stereo.match_kinds();
+                    for (((m, &s), &st), &k) in self
                         .mask
                         .data_mut()
                         .iter_mut()
                         .zip(self.seg_mask.data())
                         .zip(stereo_mask.data())
+                        .zip(kinds)
                     {
-                        *m = if s > 127 && st > 127 { 255 } else { 0 };
+                        let obstacle = k == 0 && st <= 127;
+                        *m = if s > 127 && !obstacle { 255 } else { 0 };
                     }
                     true
                 }

@@ -43,7 +43,7 @@ impl Default for AgentSection {
         AgentSection {
             mode: Mode::Step,
             source: "v4l".into(),
-            mask: MaskSource::Fused,
+            mask: MaskSource::Segmenter,
             calibration: None,
             mount_height_m: 0.95,
             mount_pitch_deg: 25.0,
