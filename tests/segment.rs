@@ -55,8 +55,10 @@ fn letterbox_matches_the_training_code() {
         ("portrait_150x223", "segment/fixtures/portrait_150x223.png"),
     ] {
         let frame = read_rgb(&data(frame)).unwrap();
-        let expected =
-            read_rgb(&data(&format!("segment/fixtures/{name}.letterbox128.png"))).unwrap();
+        let expected = read_rgb(&data(&format!(
+            "segment/fixtures/{name}.letterbox{INPUT_SIDE}.png"
+        )))
+        .unwrap();
         let mut content = Rgb::default();
         let mut input = vec![0f32; 3 * INPUT_SIDE * INPUT_SIDE];
         letterbox_into(&frame, INPUT_SIDE, &identity, &mut content, &mut input);
@@ -76,7 +78,7 @@ fn letterbox_matches_the_training_code() {
 
 #[test]
 fn mask_sampling_matches_the_training_code() {
-    let grid = read_gray(&data("segment/fixtures/prob_grid32.png")).unwrap();
+    let grid = read_gray(&data(&format!("segment/fixtures/prob_grid{GRID}.png"))).unwrap();
     assert_eq!(grid.size(), (GRID, GRID));
     let prob: Vec<f32> = grid.data().iter().map(|&v| v as f32 / 255.0).collect();
     let mut sampler = MaskSampler::new(INPUT_SIDE, GRID);
@@ -127,15 +129,20 @@ fn committed_model_finds_the_floor_on_held_out_frames() {
             union += (p >= 128 || t >= 128) as u64;
         }
         let iou = floor_iou(&mask, &truth).expect("the frames show floor");
-        // Blocked/0021 (a dark red box filling the view, 9.5 % floor) is the hard one: the
-        // model takes part of the box's face for floor (IoU ~0.36).
-        assert!(iou > 0.3, "{name}: IoU {iou:.3}");
+        // Frames with little floor are the hard ones (Blocked/0021: a dark red box filling the
+        // view, 9.5 % floor; Left/0006: 1.7 % floor): one wrong blob costs much IoU there.
+        let floor =
+            truth.data().iter().filter(|&&v| v >= 128).count() as f64 / truth.data().len() as f64;
+        let bar = if floor >= 0.1 { 0.9 } else { 0.6 };
+        assert!(
+            iou > bar,
+            "{name}: IoU {iou:.3} ({:.1} % floor)",
+            floor * 100.0
+        );
         ious.push(iou);
     }
     let pooled = inter as f64 / union as f64;
-    assert!(pooled > 0.88, "pooled IoU {pooled:.3} ({ious:.3?})");
-    let good = ious.iter().filter(|&&v| v > 0.8).count();
-    assert!(good >= 7, "only {good} of 8 frames above 0.8 ({ious:.3?})");
+    assert!(pooled > 0.9, "pooled IoU {pooled:.3} ({ious:.3?})");
 }
 
 #[test]
@@ -211,7 +218,7 @@ fn corrupt_model_names_the_file() {
 
 #[test]
 fn model_of_the_wrong_shape_is_refused() {
-    // The classifier's stand-in takes a 1x1x101x101 mask, not a 1x3x128x128 frame.
+    // The classifier's stand-in takes a 1x1x101x101 mask, not a 1x3x96x96 frame.
     let path = data("models/classifier_standin_int8.onnx");
     let err = Segmenter::load(&path).unwrap_err();
     assert!(

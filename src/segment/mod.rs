@@ -7,8 +7,8 @@
 //! `models/train/letterbox.py`:
 //!
 //! * **Letterbox**: the whole frame is box-filtered ([`resample_region_rgb`]) into a centred
-//!   content rectangle of the `INPUT_SIDE` square (the longer side fills it; 320x240 -> 128x96 with
-//!   16 grey rows above and below); the padding is grey 127; every channel is normalised as
+//!   content rectangle of the `INPUT_SIDE` square (the longer side fills it; 320x240 -> 96x72 with
+//!   12 grey rows above and below); the padding is grey 127; every channel is normalised as
 //!   `(v - 127) / 128` (padding -> exactly 0), NCHW f32.
 //! * **Output**: a `GRID x GRID` floor probability at stride `INPUT_SIDE / GRID`, sampled
 //!   bilinearly (half-pixel centres, edge clamping) at every frame pixel's centre mapped into the
@@ -24,9 +24,9 @@ use std::path::{Path, PathBuf};
 use thiserror::Error;
 
 /// Side of the square network input, in pixels.
-pub const INPUT_SIDE: usize = 128;
+pub const INPUT_SIDE: usize = 96;
 /// Side of the network's output probability grid (stride 4).
-pub const GRID: usize = 32;
+pub const GRID: usize = 24;
 /// The segmenter's input tensor shape (NCHW).
 pub const INPUT_SHAPE: [usize; 4] = [1, 3, INPUT_SIDE, INPUT_SIDE];
 /// The segmenter's output tensor shape.
@@ -219,7 +219,7 @@ pub struct Segmenter {
 }
 
 impl Segmenter {
-    /// Loads, checks and optimises the model at `path` (input 1x3x128x128 f32, output 1x1x32x32
+    /// Loads, checks and optimises the model at `path` (input 1x3x96x96 f32, output 1x1x24x24
     /// probabilities), and runs it once on a grey frame to check that it outputs probabilities.
     ///
     /// A model that declares another square input `1x3xSxS` (S a multiple of 4, for instance
