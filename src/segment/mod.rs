@@ -94,7 +94,11 @@ fn axis_table(
 
 /// Writes the letterboxed, normalised network input for `frame` into `input` (NCHW, 3 x side x
 /// side), using `content` as the resampling buffer. Identical to `letterbox.py`'s
-/// `normalise(letterbox_u8(..))`.
+/// `normalise(letterbox_u8(..))`; `norm` maps each 8-bit value to its network value.
+///
+/// # Panics
+/// If `input` holds fewer than `3 * side * side` values or `frame` is empty (the
+/// [`Segmenter`] checks both).
 pub fn letterbox_into(
     frame: &Rgb,
     side: usize,
