@@ -4,10 +4,14 @@
 //!
 //! Rules, in order (the first that applies wins):
 //! 1. **Nothing to go on** (no classifier output and no stereo): Stop.
+//!    **Bumped**: the robot reported that the last move failed (Pepper's bumpers or its
+//!    safety stop; a collision in the simulator): the next `escape_turns` decisions turn in
+//!    place by 30 degrees, away from what the cameras cannot see (it stands in the blind zone
+//!    at the robot's feet).
 //! 2. **Obstacle in the path**: stereo sees an obstacle closer than `stop_distance_m` in the
 //!    straight-ahead corridor: Stop, then turn in place towards the freest heading.
-//! 3. **Blocked**: the classifier's Blocked probability exceeds `blocked_prob` (current frame,
-//!    not smoothed), or stereo sees every heading closer than `stop_distance_m`: Stop, then turn.
+//! 3. **Blocked**: the classifier's Blocked probability exceeds `blocked_prob` or is the largest
+//!    of the four (current frame, not smoothed), or stereo sees every heading closer than `stop_distance_m`: Stop, then turn.
 //! 4. **Low confidence**: the smoothed winning probability is below `stop_confidence`: Stop.
 //! 5. Otherwise **move**: the classifier's side (Left / Straight / Right, smoothed over the last
 //!    `smoothing` frames, with hysteresis against flip-flopping) picks the family of headings;
@@ -53,6 +57,13 @@ pub struct DecideConfig {
     /// After this many low-confidence stops in a row the robot turns in place to look
     /// elsewhere, instead of waiting forever (default 3; 0 = never).
     pub turn_after_stops: u32,
+    /// After a move the robot reports as failed (bumped into something), this many turns in
+    /// place of 30 degrees before moving on (default 2; 0 = none).
+    pub escape_turns: u32,
+    /// Turns of at least this many degrees are made in place, and the step waits for a look
+    /// in the new direction: the floor at the robot's feet along a new heading is outside the
+    /// camera's view before the turn (default 20; 0 = always turn and step together).
+    pub look_after_turn_deg: u8,
 }
 
 impl Default for DecideConfig {
@@ -68,6 +79,8 @@ impl Default for DecideConfig {
             hysteresis: 0.1,
             stereo_weight: 0.5,
             turn_after_stops: 3,
+            escape_turns: 3,
+            look_after_turn_deg: 20,
         }
     }
 }
@@ -185,6 +198,10 @@ pub enum Reason {
     Fault(Fault),
     /// Neither the classifier nor stereo gave anything.
     NoPerception,
+    /// The robot reported the last move as failed (bumped): turning away.
+    Bumped,
+    /// The step would run into a place where an earlier move failed (metres ahead).
+    Remembered { distance_m: f32 },
     /// Stereo saw an obstacle this close in the path (metres).
     ObstacleAhead { distance_m: f32 },
     /// The classifier said Blocked with this probability.
@@ -211,6 +228,13 @@ impl fmt::Display for Reason {
         match *self {
             Reason::Fault(fault) => write!(f, "fault: {}", fault.name()),
             Reason::NoPerception => write!(f, "no perception (classifier and stereo both failed)"),
+            Reason::Bumped => write!(f, "the last move failed (bumped): turning away"),
+            Reason::Remembered { distance_m } => {
+                write!(
+                    f,
+                    "bumped into something {distance_m:.2} m ahead before: turning away"
+                )
+            }
             Reason::ObstacleAhead { distance_m } => {
                 write!(f, "obstacle {distance_m:.2} m ahead")
             }
@@ -301,7 +325,21 @@ pub struct Decider {
     history: heapless::Deque<[f32; 4], MAX_SMOOTHING>,
     last_side: Option<Label>,
     unsure_stops: u32,
+    /// Escape turns still to make after a failed move, and their direction once chosen.
+    escape: u32,
+    escape_dir: Option<i8>,
+    /// Dead-reckoned pose from the moves the robot reported (x, y metres, yaw radians), and
+    /// where recent moves failed: obstacles the cameras could not see (at the robot's feet).
+    odo: (f32, f32, f32),
+    bumps: heapless::Deque<(f32, f32), MAX_BUMPS>,
 }
+
+/// Failed-move positions remembered.
+const MAX_BUMPS: usize = 8;
+/// Distance from the robot's centre to its front, plus a margin (m).
+const BUMP_REACH_M: f32 = 0.30;
+/// A remembered obstacle this close to a step's path vetoes the step (m).
+const BUMP_CLEARANCE_M: f32 = 0.35;
 
 impl Decider {
     /// A decider; `cfg` must be valid ([`DecideConfig::validate`]).
@@ -312,6 +350,10 @@ impl Decider {
             history: heapless::Deque::new(),
             last_side: None,
             unsure_stops: 0,
+            escape: 0,
+            escape_dir: None,
+            odo: (0.0, 0.0, 0.0),
+            bumps: heapless::Deque::new(),
         })
     }
 
@@ -325,14 +367,88 @@ impl Decider {
         self.last_side = None;
     }
 
+    /// The robot finished `cmd`, walking `travelled_m` (dead reckoning for the bump memory).
+    pub fn note_move_done(&mut self, cmd: MoveCmd, travelled_m: f32) {
+        let (x, y, yaw) = &mut self.odo;
+        *yaw += (cmd.turn_deg as f32).to_radians();
+        *x += yaw.cos() * travelled_m;
+        *y += yaw.sin() * travelled_m;
+    }
+
+    /// The robot reported `cmd` as failed after walking `travelled_m` (it bumped into
+    /// something the cameras did not show): remember where, and turn away before moving on.
+    pub fn note_move_failed(&mut self, cmd: MoveCmd, travelled_m: f32) {
+        self.note_move_done(cmd, travelled_m);
+        let (x, y, yaw) = self.odo;
+        if self.bumps.is_full() {
+            self.bumps.pop_front();
+        }
+        let _ = self
+            .bumps
+            .push_back((x + yaw.cos() * BUMP_REACH_M, y + yaw.sin() * BUMP_REACH_M));
+        self.reset();
+        self.escape = self.cfg.escape_turns;
+        self.escape_dir = None;
+    }
+
+    /// The nearest remembered bump within reach of a step of `m` (distance ahead, and on
+    /// which side: positive = left of the new heading).
+    fn bump_in_path(&self, m: &MoveCmd) -> Option<(f32, f32)> {
+        let (x, y, yaw) = self.odo;
+        let h = yaw + (m.turn_deg as f32).to_radians();
+        let (c, s) = (h.cos(), h.sin());
+        let reach = m.forward_mm as f32 / 1000.0 + BUMP_REACH_M;
+        self.bumps
+            .iter()
+            .filter_map(|&(bx, by)| {
+                let (dx, dy) = (bx - x, by - y);
+                let along = dx * c + dy * s;
+                let lateral = -dx * s + dy * c;
+                (along > 0.0 && along <= reach && lateral.abs() <= BUMP_CLEARANCE_M)
+                    .then_some((along, lateral))
+            })
+            .min_by(|a, b| a.0.total_cmp(&b.0))
+    }
+
     /// Decides for one frame.
     pub fn decide(&mut self, p: &Perception) -> Decision {
+        let mut d = self.decide_inner(p);
+        let look = self.cfg.look_after_turn_deg;
+        if let Action::Move(m) = &mut d.action {
+            if look > 0 && m.turn_deg.unsigned_abs() >= look {
+                m.forward_mm = 0;
+            }
+            if m.forward_mm > 0 {
+                if let Some((along, lateral)) = self.bump_in_path(m) {
+                    // Something the robot bumped into before lies on this step's path: turn
+                    // away from it instead.
+                    let away = if lateral > 0.0 { -30 } else { 30 };
+                    self.reset();
+                    return stop(Some(away), Reason::Remembered { distance_m: along });
+                }
+            }
+        }
+        d
+    }
+
+    fn decide_inner(&mut self, p: &Perception) -> Decision {
         let cfg = &self.cfg;
         let stop_d = cfg.stop_distance_m;
         let probs = p.probs.filter(|q| q.iter().all(|v| v.is_finite()));
         if probs.is_none() && p.stereo.is_none() {
             self.reset();
             return stop(None, Reason::NoPerception);
+        }
+        if self.escape > 0 {
+            self.escape -= 1;
+            let dir = *self.escape_dir.get_or_insert_with(|| {
+                if freest_turn(p.stereo.as_ref().map(|s| &s.free), probs.as_ref()) < 0 {
+                    -30
+                } else {
+                    30
+                }
+            });
+            return stop(Some(dir), Reason::Bumped);
         }
 
         // Safety, from the current frame only.
@@ -345,7 +461,8 @@ impl Decider {
         }
         if let Some(q) = &probs {
             let pb = q[Label::Blocked.index()];
-            if pb > cfg.blocked_prob {
+            let others = q[..3].iter().copied().fold(0.0f32, f32::max);
+            if pb > cfg.blocked_prob || pb >= others {
                 let turn = freest_turn(p.stereo.as_ref().map(|s| &s.free), probs.as_ref());
                 self.reset();
                 return stop(Some(turn), Reason::ClassifiedBlocked { prob: pb });

@@ -10,7 +10,7 @@ use crate::eval::{EvalError, Pipeline, Sample};
 use crate::image::Rgb;
 use crate::imageio::read_rgb;
 use crate::nav::{Label, MoveCmd};
-use crate::sim::drive::{Observation, Policy};
+use crate::sim::drive::{MoveOutcome, Observation, Policy};
 use crate::source::StereoFrame;
 
 /// The move the robot makes for `d` when it cannot wait for another look: a Stop with a turn
@@ -57,7 +57,19 @@ impl Policy for AgentPolicy {
             .map_err(|e| e.to_string())?;
         let d = self.decider.decide(&p);
         self.last = Some(d);
+        log::debug!("agent: {:?} ({}), probs {:?}", d.action, d.reason, p.probs);
         Ok(decision_move(&d))
+    }
+    fn outcome(&mut self, out: &MoveOutcome) {
+        // The robot's own report of the move (as Pepper's bridge acknowledges Done or Failed,
+        // and its odometry tells how far it walked).
+        let Some(d) = self.last else { return };
+        let cmd = decision_move(&d);
+        if out.collided {
+            self.decider.note_move_failed(cmd, out.travelled_m as f32);
+        } else {
+            self.decider.note_move_done(cmd, out.travelled_m as f32);
+        }
     }
 }
 

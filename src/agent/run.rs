@@ -258,8 +258,9 @@ impl<L: CommandLink> Agent<L> {
         self.last_report = Some(r);
         let now = self.clock.now_us();
         match (cmd, r.outcome) {
-            (Some(Command::Move(_)), SendOutcome::Done) => {
+            (Some(Command::Move(m)), SendOutcome::Done) => {
                 self.stats.moves_done += 1;
+                self.decider.note_move_done(m, m.forward_mm as f32 / 1000.0);
                 self.robot = RobotState::Idle;
                 self.last_move_end_us = now;
             }
@@ -267,9 +268,14 @@ impl<L: CommandLink> Agent<L> {
                 self.robot = RobotState::Idle;
                 self.last_move_end_us = now;
             }
-            (_, SendOutcome::Failed(f)) => {
+            (c, SendOutcome::Failed(f)) => {
                 self.stats.moves_failed += 1;
-                log::warn!("robot: move {} failed: {}", r.seq, f.name());
+                log::warn!("robot: move {} failed: {}; turning away", r.seq, f.name());
+                // Where it stopped is unknown: assume at the start (the obstacle is then
+                // remembered nearer than it may be, which errs on the safe side).
+                if let Some(Command::Move(m)) = c {
+                    self.decider.note_move_failed(m, 0.0);
+                }
                 self.robot = RobotState::Idle;
                 self.last_move_end_us = now;
             }

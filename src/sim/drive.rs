@@ -43,6 +43,9 @@ pub trait Policy {
     /// The next move: turn by one of [`HEADINGS_DEG`], then walk `forward_mm` (0 = turn in
     /// place).
     fn decide(&mut self, obs: &Observation<'_>) -> Result<MoveCmd, String>;
+    /// What became of the last move (a real robot reports a failed move, e.g. when its
+    /// bumpers stop it; here: a collision).
+    fn outcome(&mut self, _out: &MoveOutcome) {}
 }
 
 impl<P: Policy + ?Sized> Policy for Box<P> {
@@ -54,6 +57,9 @@ impl<P: Policy + ?Sized> Policy for Box<P> {
     }
     fn decide(&mut self, obs: &Observation<'_>) -> Result<MoveCmd, String> {
         (**self).decide(obs)
+    }
+    fn outcome(&mut self, out: &MoveOutcome) {
+        (**self).outcome(out)
     }
 }
 
@@ -261,6 +267,15 @@ pub fn drive_world(
             reason: format!("invalid move {cmd:?}: {reason}"),
         })?;
         let out = execute_move(world, &pose, &cmd);
+        log::debug!(
+            "move {k}: {cmd:?} from ({:.2}, {:.2}, {:.0} deg): travelled {:.2} m{}",
+            pose.x,
+            pose.y,
+            pose.yaw_deg,
+            out.travelled_m,
+            if out.collided { ", COLLIDED" } else { "" }
+        );
+        policy.outcome(&out);
         pose = out.pose;
         stats.distance_m += out.travelled_m;
         stats.collisions += u64::from(out.collided);
