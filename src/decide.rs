@@ -539,8 +539,8 @@ impl Decider {
         let Some(s) = p.stereo else {
             self.last_side = Some(label);
             let turn = match label {
-                Label::Left => 10,
-                Label::Right => -10,
+                Label::Left => 30,
+                Label::Right => -30,
                 _ => 0,
             };
             return Decision {
@@ -558,9 +558,12 @@ impl Decider {
         };
 
         // Heading inside the side, by stereo; veto if its free distance is too short.
+        // Left / Right mean the straight corridor is blocked within 1.5 m: the widest turn
+        // comes first, so that without a clear stereo preference the robot turns well away
+        // (in place, then looks again: `look_after_turn_deg`).
         let family: &[usize] = match label {
-            Label::Left => &[4, 5, 6],
-            Label::Right => &[2, 1, 0],
+            Label::Left => &[6, 5, 4],
+            Label::Right => &[0, 1, 2],
             _ => &[3],
         };
         let mut hi = family[0];
@@ -793,10 +796,23 @@ mod tests {
             probs: probs(0.9, 0.05, 0.05, 0.0),
             stereo: stereo([2.0, 2.0, 2.0, 1.0, 0.8, 2.0, 1.2]),
         });
+        // The freest left heading is 20 deg; a turn that wide is made in place first.
         assert_eq!(
             d.action,
             Action::Move(MoveCmd {
                 turn_deg: 20,
+                forward_mm: 0
+            })
+        );
+        // Where 10 deg is clearly the freest, the robot turns and steps at once.
+        let d = decider().decide(&Perception {
+            probs: probs(0.9, 0.05, 0.05, 0.0),
+            stereo: stereo([2.0, 2.0, 2.0, 1.0, 2.0, 1.5, 1.2]),
+        });
+        assert_eq!(
+            d.action,
+            Action::Move(MoveCmd {
+                turn_deg: 10,
                 forward_mm: 400
             })
         );
@@ -953,6 +969,100 @@ mod tests {
         assert_eq!(
             Reason::ObstacleAhead { distance_m: 0.42 }.to_string(),
             "obstacle 0.42 m ahead"
+        );
+    }
+
+    #[test]
+    fn a_failed_move_turns_away_then_never_steps_into_the_same_place() {
+        let mut dec = decider();
+        let clear = Perception {
+            probs: probs(0.05, 0.9, 0.03, 0.02),
+            stereo: stereo([2.0; 7]),
+        };
+        // Confident and clear: a straight step.
+        let d = dec.decide(&clear);
+        let Action::Move(m) = d.action else {
+            panic!("{d:?}")
+        };
+        assert_eq!((m.turn_deg, m.forward_mm), (0, 400));
+        // The robot bumps into something the cameras did not show, 0.1 m into the step.
+        dec.note_move_failed(m, 0.1);
+        let escapes: Vec<Decision> = (0..3).map(|_| dec.decide(&clear)).collect();
+        for e in &escapes {
+            assert_eq!(e.reason, Reason::Bumped);
+            assert!(matches!(e.action, Action::Stop { then_turn_deg: Some(t) } if t.abs() == 30));
+        }
+        // The escape turns all go the same way; the robot turns them (90 deg) ...
+        let Action::Stop {
+            then_turn_deg: Some(t),
+        } = escapes[0].action
+        else {
+            unreachable!()
+        };
+        for _ in 0..3 {
+            dec.note_move_done(
+                MoveCmd {
+                    turn_deg: t,
+                    forward_mm: 0,
+                },
+                0.0,
+            );
+        }
+        // ... and may step on now: the bump is beside its path.
+        assert!(matches!(dec.decide(&clear).action, Action::Move(m) if m.forward_mm > 0));
+        // Turned back towards it, a straight step is vetoed by the memory, however clear the
+        // pictures look.
+        for _ in 0..3 {
+            dec.note_move_done(
+                MoveCmd {
+                    turn_deg: -t,
+                    forward_mm: 0,
+                },
+                0.0,
+            );
+        }
+        let d = dec.decide(&clear);
+        assert!(
+            matches!(d.reason, Reason::Remembered { distance_m } if distance_m < 0.5),
+            "{d:?}"
+        );
+        assert!(d.is_stop());
+    }
+
+    #[test]
+    fn wide_turns_are_made_in_place() {
+        let mut dec = decider();
+        // The classifier says Left; stereo cannot tell the left headings apart.
+        let d = dec.decide(&Perception {
+            probs: probs(0.9, 0.05, 0.03, 0.02),
+            stereo: stereo([2.0; 7]),
+        });
+        let Action::Move(m) = d.action else {
+            panic!("{d:?}")
+        };
+        assert_eq!((m.turn_deg, m.forward_mm), (30, 0));
+        // With look_after_turn_deg = 0 the step comes with the turn.
+        let mut dec = Decider::new(DecideConfig {
+            look_after_turn_deg: 0,
+            ..DecideConfig::default()
+        })
+        .unwrap();
+        let d = dec.decide(&Perception {
+            probs: probs(0.9, 0.05, 0.03, 0.02),
+            stereo: stereo([2.0; 7]),
+        });
+        assert!(matches!(d.action, Action::Move(m) if m.turn_deg == 30 && m.forward_mm == 400));
+    }
+
+    #[test]
+    fn blocked_as_the_top_class_stops_even_below_the_threshold() {
+        let d = decider().decide(&Perception {
+            probs: probs(0.3, 0.0, 0.25, 0.45),
+            stereo: stereo([2.0; 7]),
+        });
+        assert!(
+            matches!(d.reason, Reason::ClassifiedBlocked { .. }),
+            "{d:?}"
         );
     }
 }
