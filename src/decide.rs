@@ -332,6 +332,9 @@ pub struct Decider {
     /// where recent moves failed: obstacles the cameras could not see (at the robot's feet).
     odo: (f32, f32, f32),
     bumps: heapless::Deque<(f32, f32), MAX_BUMPS>,
+    /// The direction of the turns in place since the last step: further turns in place keep
+    /// it, so the robot does not rock left and right on the spot.
+    turning: Option<i8>,
 }
 
 /// Failed-move positions remembered.
@@ -354,6 +357,7 @@ impl Decider {
             escape_dir: None,
             odo: (0.0, 0.0, 0.0),
             bumps: heapless::Deque::new(),
+            turning: None,
         })
     }
 
@@ -424,8 +428,27 @@ impl Decider {
                     // away from it instead.
                     let away = if lateral > 0.0 { -30 } else { 30 };
                     self.reset();
-                    return stop(Some(away), Reason::Remembered { distance_m: along });
+                    d = stop(Some(away), Reason::Remembered { distance_m: along });
                 }
+            }
+        }
+        // Turns in place keep the direction of the previous ones until the robot steps.
+        let in_place = match &mut d.action {
+            Action::Move(m) if m.forward_mm == 0 && m.turn_deg != 0 => Some(&mut m.turn_deg),
+            Action::Stop {
+                then_turn_deg: Some(t),
+            } if *t != 0 => Some(t),
+            Action::Move(_) => {
+                self.turning = None;
+                None
+            }
+            Action::Stop { .. } => None,
+        };
+        if let Some(t) = in_place {
+            match self.turning {
+                Some(dir) if dir.signum() != t.signum() => *t = -*t,
+                Some(_) => {}
+                None => self.turning = Some(t.signum()),
             }
         }
         d

@@ -142,6 +142,9 @@ struct DriveArgs {
     /// Render ideal frames (no camera effects).
     #[arg(long)]
     clean: bool,
+    /// Only drive world number I of the run (the same world as in a full run).
+    #[arg(long)]
+    only: Option<u64>,
     /// `--policy agent`: the agent's configuration (models, stereo, decide).
     #[arg(long)]
     config: Option<std::path::PathBuf>,
@@ -285,6 +288,9 @@ fn run_drive(a: DriveArgs) -> anyhow::Result<ExitCode> {
                     let clock = ManualClock::new();
                     let mut out = Vec::new();
                     for i in (t..a.worlds).step_by(threads as usize) {
+                        if a.only.is_some_and(|o| o != i) {
+                            continue;
+                        }
                         let seed = drive::drive_world_seed(a.seed, i);
                         let world = World::generate_with(seed, &WorldConfig::default());
                         let mut rng = <rand_pcg::Pcg64Mcg as rand::SeedableRng>::seed_from_u64(
