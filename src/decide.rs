@@ -202,6 +202,9 @@ pub enum Reason {
     Bumped,
     /// The step would run into a place where an earlier move failed (metres ahead).
     Remembered { distance_m: f32 },
+    /// Turning in place on in the direction of the last turns: turning back towards `label`
+    /// would undo them without a step in between.
+    KeepTurning { label: Label },
     /// Stereo saw an obstacle this close in the path (metres).
     ObstacleAhead { distance_m: f32 },
     /// The classifier said Blocked with this probability.
@@ -229,6 +232,12 @@ impl fmt::Display for Reason {
             Reason::Fault(fault) => write!(f, "fault: {}", fault.name()),
             Reason::NoPerception => write!(f, "no perception (classifier and stereo both failed)"),
             Reason::Bumped => write!(f, "the last move failed (bumped): turning away"),
+            Reason::KeepTurning { label } => {
+                write!(
+                    f,
+                    "keep turning the same way ({label} would undo the last turns)"
+                )
+            }
             Reason::Remembered { distance_m } => {
                 write!(
                     f,
@@ -444,11 +453,20 @@ impl Decider {
             }
             Action::Stop { .. } => None,
         };
+        let mut flipped = false;
         if let Some(t) = in_place {
             match self.turning {
-                Some(dir) if dir.signum() != t.signum() => *t = -*t,
+                Some(dir) if dir.signum() != t.signum() => {
+                    *t = -*t;
+                    flipped = true;
+                }
                 Some(_) => {}
                 None => self.turning = Some(t.signum()),
+            }
+        }
+        if flipped {
+            if let Reason::Clear { label, .. } | Reason::StereoOverride { label, .. } = d.reason {
+                d.reason = Reason::KeepTurning { label };
             }
         }
         d
@@ -901,8 +919,30 @@ mod tests {
             stereo: free,
         });
         assert!(d.heading_deg() > 0, "{d:?}");
-        // A sustained change does.
+        // A sustained change does, once the robot has stepped (until then turns in place keep
+        // their direction, so that the robot does not rock on the spot).
         let mut last = d;
+        for _ in 0..3 {
+            last = dec.decide(&Perception {
+                probs: probs(0.1, 0.1, 0.8, 0.0),
+                stereo: free,
+            });
+        }
+        assert!(last.heading_deg() > 0, "{last:?}");
+        assert!(matches!(
+            last.reason,
+            Reason::KeepTurning {
+                label: Label::Right
+            }
+        ));
+        let stepped = (0..4).any(|_| {
+            let d = dec.decide(&Perception {
+                probs: probs(0.05, 0.9, 0.05, 0.0),
+                stereo: free,
+            });
+            matches!(d.action, Action::Move(m) if m.forward_mm > 0)
+        });
+        assert!(stepped);
         for _ in 0..3 {
             last = dec.decide(&Perception {
                 probs: probs(0.1, 0.1, 0.8, 0.0),
