@@ -153,10 +153,17 @@ fn eval_rejects_unknown_pipelines_and_missing_masks() {
         "eval",
         "--data",
         dir.path().to_str().unwrap(),
+        "--pipeline",
+        "mask-gt",
         "--model",
         &model(),
     ]);
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("0007") && err.contains("floor mask"), "{err}");
+    // The default pipeline, the agent, needs the right image beside the left one.
+    let out = navcam(&["eval", "--data", dir.path().to_str().unwrap()]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("0007") && err.contains("right image"), "{err}");
 }
