@@ -380,6 +380,18 @@ impl Decider {
         self.last_side = None;
     }
 
+    /// Forgets everything: history, turn direction, escape turns and the bump memory (a new
+    /// place, or independent samples in an evaluation).
+    pub fn restart(&mut self) {
+        self.reset();
+        self.unsure_stops = 0;
+        self.escape = 0;
+        self.escape_dir = None;
+        self.odo = (0.0, 0.0, 0.0);
+        self.bumps.clear();
+        self.turning = None;
+    }
+
     /// The robot finished `cmd`, walking `travelled_m` (dead reckoning for the bump memory).
     pub fn note_move_done(&mut self, cmd: MoveCmd, travelled_m: f32) {
         let (x, y, yaw) = &mut self.odo;

@@ -74,7 +74,7 @@ impl Policy for AgentPolicy {
 }
 
 /// Scores the agent's decision on labelled stereo pairs (`*.left.png` with `*.right.png`
-/// beside it): each sample is judged on its own (the smoothing window is reset), and the
+/// beside it): each sample is judged on its own (the decider is restarted), and the
 /// decision's label ([`Decision::label`]) is the prediction.
 pub struct AgentPipeline {
     perceiver: Perceiver,
@@ -101,7 +101,7 @@ impl AgentPipeline {
     pub fn decide_pair(&mut self, left: &Rgb, right: &Rgb) -> Result<Decision, String> {
         self.frame.left.copy_from(left);
         self.frame.right.copy_from(right);
-        self.decider.reset();
+        self.decider.restart();
         let p = self
             .perceiver
             .perceive(&self.frame)
