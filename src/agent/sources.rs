@@ -53,6 +53,26 @@ impl std::str::FromStr for SourceSpec {
     }
 }
 
+/// Live sources (and recordings played at their own pace in continuous mode) run on a
+/// capture thread that keeps the newest pair; the rest run inline, every pair in order.
+fn feed<S: FrameSource + Send + 'static>(
+    src: S,
+    rig: &Rig,
+    clock: Arc<dyn Clock>,
+    newest: bool,
+) -> Box<dyn FrameFeed> {
+    if newest {
+        Box::new(LatestFeed::spawn(
+            src,
+            rig.width as usize,
+            rig.height as usize,
+            clock,
+        ))
+    } else {
+        Box::new(InlineFeed::new(src, clock))
+    }
+}
+
 /// An opened source.
 pub struct Opened {
     pub feed: Box<dyn FrameFeed>,
@@ -88,16 +108,7 @@ pub fn open(
             // Played at its own pace in continuous mode, a recording behaves like a camera:
             // frames keep coming while the agent thinks (only the newest is used) and the
             // loop never sleeps inside the source, so operator commands are seen at once.
-            let feed: Box<dyn FrameFeed> = if continuous && !fast {
-                Box::new(LatestFeed::spawn(
-                    src,
-                    rig.width as usize,
-                    rig.height as usize,
-                    clock,
-                ))
-            } else {
-                Box::new(InlineFeed::new(src, clock))
-            };
+            let feed = feed(src, &rig, clock, continuous && !fast);
             Ok(Opened {
                 feed,
                 rig,
@@ -116,16 +127,7 @@ pub fn open(
             let rig = sc.rig.clone();
             let src = SimSource::new(sc, clock.clone())
                 .map_err(|e| SourceError::Invalid(format!("simulator: {e}")))?;
-            let feed: Box<dyn FrameFeed> = if continuous && !fast {
-                Box::new(LatestFeed::spawn(
-                    src,
-                    rig.width as usize,
-                    rig.height as usize,
-                    clock,
-                ))
-            } else {
-                Box::new(InlineFeed::new(src, clock))
-            };
+            let feed = feed(src, &rig, clock, continuous && !fast);
             Ok(Opened {
                 feed,
                 rig,
@@ -142,12 +144,7 @@ fn open_v4l(cfg: &Config, clock: Arc<dyn Clock>) -> Result<Opened, SourceError> 
     let src = crate::capture::open_cameras(c, clock.clone())?;
     let rig = Rig::default().scaled_to(c.out_width, c.out_height);
     Ok(Opened {
-        feed: Box::new(LatestFeed::spawn(
-            src,
-            c.out_width as usize,
-            c.out_height as usize,
-            clock,
-        )),
+        feed: feed(src, &rig, clock, true),
         rig,
         needs_rectification: true,
     })

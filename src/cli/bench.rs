@@ -6,6 +6,7 @@
 //! (`e2e_median_ms`, `e2e_p99_ms`, `fps`, `allocs_per_frame`, `allocs_per_frame_outside_tract`,
 //! `peak_rss_mb`, `<stage>_median_ms`).
 
+use super::demo::quantiles;
 use anyhow::{Context, bail};
 use navcam::agent::build::{Models, build};
 use navcam::agent::policy::decision_move;
@@ -40,15 +41,6 @@ pub struct Args {
     /// Configuration (models, stereo, decide).
     #[arg(long)]
     config: Option<PathBuf>,
-}
-
-fn quantiles(v: &mut [f64]) -> (f64, f64) {
-    if v.is_empty() {
-        return (0.0, 0.0);
-    }
-    v.sort_by(f64::total_cmp);
-    let q = |f: f64| v[((v.len() - 1) as f64 * f).round() as usize];
-    (q(0.5), q(0.99))
 }
 
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {

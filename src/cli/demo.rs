@@ -68,11 +68,12 @@ pub fn resolve(p: &Path) -> PathBuf {
     }
 }
 
-fn stats(v: &mut [f32]) -> (f32, f32) {
+/// Median and 99th percentile of `v` (sorted in place); zeros when empty.
+pub fn quantiles(v: &mut [f64]) -> (f64, f64) {
     if v.is_empty() {
         return (0.0, 0.0);
     }
-    v.sort_by(f32::total_cmp);
+    v.sort_by(f64::total_cmp);
     let q = |f: f64| v[((v.len() - 1) as f64 * f).round() as usize];
     (q(0.5), q(0.99))
 }
@@ -173,10 +174,10 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             Mode::Continuous => "continuous",
         }
     );
-    let mut t: [Vec<f32>; 5] = Default::default();
+    let mut t: [Vec<f64>; 5] = Default::default();
     let quiet = args.quiet;
     let mut observe = |ev: &FrameEvent<'_>| {
-        let ms = |d: Duration| d.as_secs_f32() * 1e3;
+        let ms = |d: Duration| d.as_secs_f64() * 1e3;
         let tm = &ev.timings;
         for (v, x) in t.iter_mut().zip([
             ms(tm.rectify),
@@ -225,7 +226,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let names = ["rectify", "stereo", "segment", "classify", "end to end"];
     println!("stage         median ms   p99 ms");
     for (n, v) in names.iter().zip(t.iter_mut()) {
-        let (m, p) = stats(v);
+        let (m, p) = quantiles(v);
         println!("{n:<12} {m:>10.2} {p:>8.2}");
     }
     let actions = robot.actions();
