@@ -40,7 +40,12 @@ fn the_agent_allocates_nothing_per_frame() {
         matcher: MatcherConfig::new(Method::Sgm, 64, 2),
         ..Default::default()
     };
-    let perceiver = Perceiver::new(&rig, stereo, None, None, None, MaskSource::Stereo).unwrap();
+    // Stereo at half size (the default), with the stereo mask brought back to full size.
+    let perceiver = Perceiver::new(&rig, stereo.clone(), None, None, None, MaskSource::Stereo)
+        .unwrap()
+        .with_stereo_scale(2, stereo)
+        .unwrap();
+    assert_eq!(perceiver.stereo_scale(), 2);
     let decider = Decider::new(DecideConfig::default()).unwrap();
     // A robot address nobody answers: every command is retransmitted, then given up.
     let silent = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();

@@ -55,8 +55,11 @@ fn demo_drives_the_simulated_robot_and_writes_a_report() {
     let sent = j["moves_sent"].as_u64().unwrap();
     assert_eq!(j["no_acks"], 0);
     assert_eq!(j["robot_moves"].as_u64().unwrap(), sent);
+    // Each move ended acknowledged as done or failed, or was stopped early (the exit).
     assert_eq!(
-        j["moves_done"].as_u64().unwrap() + j["moves_failed"].as_u64().unwrap(),
+        j["moves_done"].as_u64().unwrap()
+            + j["moves_failed"].as_u64().unwrap()
+            + j["moves_abandoned"].as_u64().unwrap(),
         sent
     );
     assert!(

@@ -142,7 +142,8 @@ pub fn build(
         segmenter,
         classifier,
         mask,
-    )?;
+    )?
+    .with_stereo_scale(cfg.stereo.scale, cfg.stereo.pipeline())?;
     let decider = Decider::new(cfg.decide.clone()).map_err(BuildError::Decide)?;
     Ok((perceiver, decider))
 }

@@ -99,7 +99,14 @@ pub struct Perceiver {
     classifier: Option<Classifier>,
     mask_source: MaskSource,
     max_disp: usize,
+    /// Stereo runs at 1/`stereo_scale` of the frame size (1 or 2).
+    stereo_scale: usize,
     // Buffers.
+    /// The grey pair at the stereo size (`stereo_scale` 2), and the stereo floor mask and
+    /// match kinds brought back to the frame size.
+    half: (Gray, Gray),
+    stereo_mask_full: Gray,
+    kinds_full: Vec<u8>,
     gray_raw: (Gray, Gray),
     gray: (Gray, Gray),
     seg_mask: Gray,
@@ -151,6 +158,10 @@ impl Perceiver {
             classifier,
             mask_source,
             max_disp,
+            stereo_scale: 1,
+            half: (Gray::new(0, 0), Gray::new(0, 0)),
+            stereo_mask_full: Gray::new(0, 0),
+            kinds_full: Vec::new(),
             gray_raw: (Gray::new(w, h), Gray::new(w, h)),
             gray: (Gray::new(w, h), Gray::new(w, h)),
             seg_mask: Gray::new(w, h),
@@ -165,6 +176,45 @@ impl Perceiver {
 
     pub fn rig(&self) -> &Rig {
         &self.rig
+    }
+
+    /// Runs stereo at half the frame size (`scale` 2; 1 = full size): a quarter of the pixels
+    /// and half the disparities, an eighth of the matching work, with the same nearest
+    /// distance seen (the disparity range halves with the focal length). The classifier's
+    /// and the segmenter's inputs keep the full size. Rebuilds the stereo stage (call before
+    /// the first frame).
+    pub fn with_stereo_scale(
+        mut self,
+        scale: usize,
+        config: PipelineConfig,
+    ) -> Result<Self, PerceiveError> {
+        if !(scale == 1 || scale == 2) {
+            return Err(PerceiveError::Stereo(format!(
+                "stereo scale {scale} must be 1 or 2"
+            )));
+        }
+        let (w, h) = (self.rig.width as usize, self.rig.height as usize);
+        let mut config = config;
+        if scale == 2 {
+            config.matcher.num_disp = config.matcher.num_disp.div_ceil(2).max(16);
+            let small = self.rig.scaled_to((w / 2) as u32, (h / 2) as u32);
+            self.stereo = StereoPipeline::new(&small, config.clone())
+                .map_err(|e| PerceiveError::Stereo(e.to_string()))?;
+            self.half = (Gray::new(w / 2, h / 2), Gray::new(w / 2, h / 2));
+            self.stereo_mask_full = Gray::new(w, h);
+            self.kinds_full = vec![0; w * h];
+        } else {
+            self.stereo = StereoPipeline::new(&self.rig, config.clone())
+                .map_err(|e| PerceiveError::Stereo(e.to_string()))?;
+        }
+        self.max_disp = config.matcher.num_disp;
+        self.stereo_scale = scale;
+        Ok(self)
+    }
+
+    /// 1 (stereo at the frame size) or 2 (at half of it).
+    pub fn stereo_scale(&self) -> usize {
+        self.stereo_scale
     }
     pub fn mask_source(&self) -> MaskSource {
         self.mask_source
@@ -221,7 +271,14 @@ impl Perceiver {
         // Stereo.
         let t = std::time::Instant::now();
         let mut stereo_ok = false;
-        match self.stereo.process(&self.gray.0, &self.gray.1) {
+        let (sl, sr) = if self.stereo_scale == 2 {
+            halve(&self.gray.0, &mut self.half.0);
+            halve(&self.gray.1, &mut self.half.1);
+            (&self.half.0, &self.half.1)
+        } else {
+            (&self.gray.0, &self.gray.1)
+        };
+        match self.stereo.process(sl, sr) {
             Ok(out) => {
                 self.matched_fraction = out.matched_fraction;
                 if out.usable() {
@@ -234,6 +291,15 @@ impl Perceiver {
                 }
             }
             Err(e) => self.note(PerceiveError::Stereo(e.to_string())),
+        }
+        if self.stereo_scale == 2 {
+            double(self.stereo.floor_mask().data(), &mut self.stereo_mask_full);
+            let (w, hw) = (self.rig.width as usize, self.stereo.floor_mask().width());
+            for (i, k) in self.kinds_full.iter_mut().enumerate() {
+                let (x, y) = (i % w, i / w);
+                *k = self.stereo.match_kinds()
+                    [(y / 2).min(self.half.0.height() - 1) * hw + (x / 2).min(hw - 1)];
+            }
         }
         self.timings.stereo = since(t);
 
@@ -256,7 +322,11 @@ impl Perceiver {
         }
         self.timings.segment = since(t);
         let mut model_allocs = crate::alloc_count::allocations() - allocs0;
-        let stereo_mask = self.stereo.floor_mask();
+        let (stereo_mask, kinds) = if self.stereo_scale == 2 {
+            (&self.stereo_mask_full, &self.kinds_full[..])
+        } else {
+            (self.stereo.floor_mask(), self.stereo.match_kinds())
+        };
         let have_mask = match self.mask_source {
             MaskSource::Segmenter => {
                 if seg_ok {
@@ -275,7 +345,6 @@ impl Perceiver {
                     // Floor where the segmenter sees floor, except where stereo really
                     // matched a point that is not on the floor (something standing on it).
                     // Unmatched pixels (plain floor) keep the segmenter's answer.
-                    let kinds = self.stereo.match_kinds();
                     for (((m, &s), &st), &k) in self
                         .mask
                         .data_mut()
@@ -341,11 +410,16 @@ impl Perceiver {
     pub fn mask(&self) -> &Gray {
         &self.mask
     }
-    /// The stereo floor mask of the last frame.
+    /// The stereo floor mask of the last frame, at the frame size.
     pub fn stereo_mask(&self) -> &Gray {
-        self.stereo.floor_mask()
+        if self.stereo_scale == 2 {
+            &self.stereo_mask_full
+        } else {
+            self.stereo.floor_mask()
+        }
     }
-    /// The hole-filled disparity of the last frame.
+    /// The hole-filled disparity of the last frame, at the stereo size (see
+    /// [`Perceiver::stereo_scale`]; disparities in pixels of that size).
     pub fn disparity(&self) -> &FloatMap {
         self.stereo.disparity()
     }
@@ -364,5 +438,30 @@ impl Perceiver {
     /// Share of pixels stereo matched in the last frame.
     pub fn matched_fraction(&self) -> f32 {
         self.matched_fraction
+    }
+}
+
+/// 2x2 box average of `src` into `dst` (half its size).
+fn halve(src: &Gray, dst: &mut Gray) {
+    for y in 0..dst.height() {
+        let (a, b) = (src.row(2 * y), src.row(2 * y + 1));
+        for (x, d) in dst.row_mut(y).iter_mut().enumerate() {
+            let s = a[2 * x] as u16 + a[2 * x + 1] as u16 + b[2 * x] as u16 + b[2 * x + 1] as u16;
+            *d = ((s + 2) / 4) as u8;
+        }
+    }
+}
+
+/// Nearest-neighbour 2x enlargement of a half-size mask (row-major, `dst.width() / 2` wide).
+fn double(src: &[u8], dst: &mut Gray) {
+    let (w, h) = dst.size();
+    let hw = w / 2;
+    let hh = (src.len() / hw.max(1)).max(1);
+    for y in 0..h {
+        let sy = (y / 2).min(hh - 1);
+        let row = &src[sy * hw..sy * hw + hw];
+        for (x, d) in dst.row_mut(y).iter_mut().enumerate() {
+            *d = row[(x / 2).min(hw - 1)];
+        }
     }
 }

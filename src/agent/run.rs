@@ -168,6 +168,8 @@ pub struct Agent<L: CommandLink> {
     paused: bool,
     last_decision: Option<Decision>,
     last_report: Option<SendReport>,
+    /// Frames come from a recording that advances only when asked (see [`run`]).
+    recorded: bool,
 }
 
 impl<L: CommandLink> Agent<L> {
@@ -192,6 +194,7 @@ impl<L: CommandLink> Agent<L> {
             paused: false,
             last_decision: None,
             last_report: None,
+            recorded: false,
         }
     }
 
@@ -430,7 +433,10 @@ impl<L: CommandLink> Agent<L> {
 
     /// Acts on a decision; returns the command started, if any.
     fn act(&mut self, d: &Decision, received_us: u64) -> Option<Command> {
-        let fresh = received_us >= self.last_move_end_us + self.settings.settle.as_micros() as u64;
+        // A recording in step mode only advances after the move ended: its next pair is the
+        // one taken after the move, however soon it is read.
+        let fresh = self.recorded
+            || received_us >= self.last_move_end_us + self.settings.settle.as_micros() as u64;
         match d.action {
             Action::Stop { then_turn_deg } => {
                 if let Some(c) = self.request_stop() {
@@ -560,6 +566,7 @@ pub fn run<L: CommandLink>(
     let mut window = Window::new();
     let mut frames_at_summary = 0u64;
     let live = feed.live();
+    agent.recorded = !live;
     log::info!(
         "agent running: {} ({} mode)",
         feed.describe(),

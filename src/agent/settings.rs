@@ -106,6 +106,9 @@ pub struct StereoSection {
     pub max_disp: usize,
     /// Threads for the matcher (the Pi 4 has 4 cores; the classifier runs beside it).
     pub threads: usize,
+    /// 2: match at half the frame size (with half the disparities: an eighth of the work, the
+    /// same nearest distance); 1: at the frame size.
+    pub scale: usize,
 }
 
 impl Default for StereoSection {
@@ -114,6 +117,7 @@ impl Default for StereoSection {
             method: "sgm".into(),
             max_disp: 64,
             threads: 2,
+            scale: 2,
         }
     }
 }
@@ -126,6 +130,9 @@ impl StereoSection {
                 "stereo.max_disp = {} must be a multiple of 16 within 16..=256",
                 self.max_disp
             ));
+        }
+        if !(self.scale == 1 || self.scale == 2) {
+            return Err(format!("stereo.scale = {} must be 1 or 2", self.scale));
         }
         if !(1..=16).contains(&self.threads) {
             return Err(format!(

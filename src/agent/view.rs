@@ -28,6 +28,8 @@ pub struct ViewComposer {
     h: usize,
     canvas: Rgb,
     panel: Rgb,
+    /// The disparity when stereo runs at half size.
+    small: Rgb,
 }
 
 impl ViewComposer {
@@ -38,6 +40,7 @@ impl ViewComposer {
             h: height,
             canvas: Rgb::new(2 * width, height + STRIP_LINES * LINE_H + 6),
             panel: Rgb::new(width, height),
+            small: Rgb::new(width / 2, height / 2),
         }
     }
 
@@ -93,13 +96,18 @@ impl ViewComposer {
         blit(&mut self.canvas, &self.panel, 0, 0);
         // Right panel: disparity.
         let disp = perceiver.disparity();
+        let range = perceiver.max_disp() as f32 / 2.0;
         if disp.size() == (w, h) {
-            render_disparity(
-                disp,
-                perceiver.max_disp() as f32 / 2.0,
-                ColorMap::Jet,
-                &mut self.panel,
-            );
+            render_disparity(disp, range, ColorMap::Jet, &mut self.panel);
+        } else if disp.size() == self.small.size() {
+            render_disparity(disp, range, ColorMap::Jet, &mut self.small);
+            let sw = self.small.width();
+            for y in 0..h {
+                let src = self.small.row((y / 2).min(self.small.height() - 1));
+                for (x, p) in self.panel.row_mut(y).iter_mut().enumerate() {
+                    *p = src[(x / 2).min(sw - 1)];
+                }
+            }
         } else {
             self.panel.fill([0, 0, 0]);
         }

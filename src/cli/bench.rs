@@ -147,7 +147,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     ];
     println!(
         "navcam bench: {} timed frames ({} warm-up) of {} pairs from {}, {}x{}, stereo {} with {} \
-         disparities on {} thread(s), classifier {}, segmenter {}",
+         disparities at 1/{} size on {} thread(s), classifier {}, segmenter {}",
         args.frames,
         args.warmup,
         pairs.len(),
@@ -156,6 +156,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         rig.height,
         cfg.stereo.method,
         cfg.stereo.max_disp,
+        cfg.stereo.scale,
         args.threads,
         if perceiver.has_classifier() {
             "yes"
@@ -203,6 +204,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     out["peak_rss_mb"] = json!(rss);
     out["frames"] = json!(args.frames);
     out["threads"] = json!(args.threads);
+    out["stereo_scale"] = json!(cfg.stereo.scale);
     out["classifier"] = json!(perceiver.has_classifier());
     out["segmenter"] = json!(perceiver.has_segmenter());
     out["arch"] = json!(std::env::consts::ARCH);

@@ -273,6 +273,8 @@ pub fn drive<L: CommandLink>(
         "faults": s.faults,
         "source_errors": s.source_errors,
         "retransmissions": summary.link.retransmissions,
+        // Moves replaced by a Stop before their Ack (an obstacle, the operator, the exit).
+        "moves_abandoned": summary.link.abandoned,
         "elapsed_s": summary.elapsed.as_secs_f64(),
         "report": page.as_ref().map(|p| p.display().to_string()),
     });
