@@ -41,10 +41,9 @@ fn the_agent_allocates_nothing_per_frame() {
         ..Default::default()
     };
     // Stereo at half size (the default), with the stereo mask brought back to full size.
-    let perceiver = Perceiver::new(&rig, stereo.clone(), None, None, None, MaskSource::Stereo)
-        .unwrap()
-        .with_stereo_scale(2, stereo)
-        .unwrap();
+    let perceiver =
+        Perceiver::with_stereo_scale(&rig, stereo, 2, None, None, None, MaskSource::Stereo)
+            .unwrap();
     assert_eq!(perceiver.stereo_scale(), 2);
     let decider = Decider::new(DecideConfig::default()).unwrap();
     // A robot address nobody answers: every command is retransmitted, then given up.

@@ -135,15 +135,15 @@ pub fn build(
         }
         (m, _) => m,
     };
-    let perceiver = Perceiver::new(
+    let perceiver = Perceiver::with_stereo_scale(
         rig,
         cfg.stereo.pipeline(),
+        cfg.stereo.scale,
         rectifier,
         segmenter,
         classifier,
         mask,
-    )?
-    .with_stereo_scale(cfg.stereo.scale, cfg.stereo.pipeline())?;
+    )?;
     let decider = Decider::new(cfg.decide.clone()).map_err(BuildError::Decide)?;
     Ok((perceiver, decider))
 }

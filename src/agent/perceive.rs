@@ -106,7 +106,7 @@ pub struct Perceiver {
     /// match kinds brought back to the frame size.
     half: (Gray, Gray),
     stereo_mask_full: Gray,
-    kinds_full: Vec<u8>,
+    kinds_full: Gray,
     gray_raw: (Gray, Gray),
     gray: (Gray, Gray),
     seg_mask: Gray,
@@ -137,6 +137,30 @@ impl Perceiver {
         classifier: Option<Classifier>,
         mask_source: MaskSource,
     ) -> Result<Perceiver, PerceiveError> {
+        Self::with_stereo_scale(
+            rig,
+            stereo,
+            1,
+            rectifier,
+            segmenter,
+            classifier,
+            mask_source,
+        )
+    }
+
+    /// As [`Perceiver::new`], with stereo at 1/`stereo_scale` of the frame size (1 or 2). At 2
+    /// it matches a quarter of the pixels over half the disparities, an eighth of the work,
+    /// and sees obstacles as near as at full size (the disparity range halves with the focal
+    /// length); the segmenter and the classifier keep the full size.
+    pub fn with_stereo_scale(
+        rig: &Rig,
+        mut stereo: PipelineConfig,
+        stereo_scale: usize,
+        rectifier: Option<Rectifier>,
+        segmenter: Option<Box<dyn FloorSegmenter>>,
+        classifier: Option<Classifier>,
+        mask_source: MaskSource,
+    ) -> Result<Perceiver, PerceiveError> {
         let (w, h) = (rig.width as usize, rig.height as usize);
         if let Some(r) = &rectifier {
             if r.size() != (w, h) {
@@ -147,9 +171,30 @@ impl Perceiver {
                 )));
             }
         }
+        let (sw, sh, srig) = match stereo_scale {
+            1 => (w, h, rig.clone()),
+            2 => {
+                stereo.matcher.num_disp = stereo.matcher.num_disp.div_ceil(2).max(16);
+                (w / 2, h / 2, rig.scaled_to((w / 2) as u32, (h / 2) as u32))
+            }
+            s => {
+                return Err(PerceiveError::Stereo(format!(
+                    "stereo scale {s} must be 1 or 2"
+                )));
+            }
+        };
+        if mask_source == MaskSource::Segmenter && segmenter.is_none() {
+            return Err(PerceiveError::Segment(
+                "the classifier's mask is the segmenter's, but no segmenter is loaded".into(),
+            ));
+        }
         let max_disp = stereo.matcher.num_disp;
         let stereo =
-            StereoPipeline::new(rig, stereo).map_err(|e| PerceiveError::Stereo(e.to_string()))?;
+            StereoPipeline::new(&srig, stereo).map_err(|e| PerceiveError::Stereo(e.to_string()))?;
+        // Half-size stereo results are brought back to the frame size only where the
+        // classifier's mask uses them.
+        let full = stereo_scale == 2 && mask_source != MaskSource::Segmenter;
+        let (fw, fh) = if full { (w, h) } else { (0, 0) };
         Ok(Perceiver {
             rig: rig.clone(),
             rectifier,
@@ -158,10 +203,14 @@ impl Perceiver {
             classifier,
             mask_source,
             max_disp,
-            stereo_scale: 1,
-            half: (Gray::new(0, 0), Gray::new(0, 0)),
-            stereo_mask_full: Gray::new(0, 0),
-            kinds_full: Vec::new(),
+            stereo_scale,
+            half: if stereo_scale == 2 {
+                (Gray::new(sw, sh), Gray::new(sw, sh))
+            } else {
+                (Gray::new(0, 0), Gray::new(0, 0))
+            },
+            stereo_mask_full: Gray::new(fw, fh),
+            kinds_full: Gray::new(fw, fh),
             gray_raw: (Gray::new(w, h), Gray::new(w, h)),
             gray: (Gray::new(w, h), Gray::new(w, h)),
             seg_mask: Gray::new(w, h),
@@ -176,40 +225,6 @@ impl Perceiver {
 
     pub fn rig(&self) -> &Rig {
         &self.rig
-    }
-
-    /// Runs stereo at half the frame size (`scale` 2; 1 = full size): a quarter of the pixels
-    /// and half the disparities, an eighth of the matching work, with the same nearest
-    /// distance seen (the disparity range halves with the focal length). The classifier's
-    /// and the segmenter's inputs keep the full size. Rebuilds the stereo stage (call before
-    /// the first frame).
-    pub fn with_stereo_scale(
-        mut self,
-        scale: usize,
-        config: PipelineConfig,
-    ) -> Result<Self, PerceiveError> {
-        if !(scale == 1 || scale == 2) {
-            return Err(PerceiveError::Stereo(format!(
-                "stereo scale {scale} must be 1 or 2"
-            )));
-        }
-        let (w, h) = (self.rig.width as usize, self.rig.height as usize);
-        let mut config = config;
-        if scale == 2 {
-            config.matcher.num_disp = config.matcher.num_disp.div_ceil(2).max(16);
-            let small = self.rig.scaled_to((w / 2) as u32, (h / 2) as u32);
-            self.stereo = StereoPipeline::new(&small, config.clone())
-                .map_err(|e| PerceiveError::Stereo(e.to_string()))?;
-            self.half = (Gray::new(w / 2, h / 2), Gray::new(w / 2, h / 2));
-            self.stereo_mask_full = Gray::new(w, h);
-            self.kinds_full = vec![0; w * h];
-        } else {
-            self.stereo = StereoPipeline::new(&self.rig, config.clone())
-                .map_err(|e| PerceiveError::Stereo(e.to_string()))?;
-        }
-        self.max_disp = config.matcher.num_disp;
-        self.stereo_scale = scale;
-        Ok(self)
     }
 
     /// 1 (stereo at the frame size) or 2 (at half of it).
@@ -292,14 +307,9 @@ impl Perceiver {
             }
             Err(e) => self.note(PerceiveError::Stereo(e.to_string())),
         }
-        if self.stereo_scale == 2 {
+        if !self.stereo_mask_full.data().is_empty() {
             double(self.stereo.floor_mask().data(), &mut self.stereo_mask_full);
-            let (w, hw) = (self.rig.width as usize, self.stereo.floor_mask().width());
-            for (i, k) in self.kinds_full.iter_mut().enumerate() {
-                let (x, y) = (i % w, i / w);
-                *k = self.stereo.match_kinds()
-                    [(y / 2).min(self.half.0.height() - 1) * hw + (x / 2).min(hw - 1)];
-            }
+            double(self.stereo.match_kinds(), &mut self.kinds_full);
         }
         self.timings.stereo = since(t);
 
@@ -308,6 +318,8 @@ impl Perceiver {
         let allocs0 = crate::alloc_count::allocations();
         let mut seg_ok = false;
         if matches!(self.mask_source, MaskSource::Segmenter | MaskSource::Fused) {
+            // Without a segmenter (checked at construction: only the fused mask may lack one)
+            // the stereo mask stands alone.
             if let Some(seg) = self.segmenter.as_mut() {
                 // The segmenter sees the left image as captured (colour, unrectified): the
                 // rectification of a well-built mount moves pixels by a few at most, which the
@@ -316,14 +328,12 @@ impl Perceiver {
                     Ok(()) => seg_ok = true,
                     Err(e) => self.note(PerceiveError::Segment(e)),
                 }
-            } else {
-                self.note(PerceiveError::Segment("no segmenter loaded".into()));
             }
         }
         self.timings.segment = since(t);
         let mut model_allocs = crate::alloc_count::allocations() - allocs0;
         let (stereo_mask, kinds) = if self.stereo_scale == 2 {
-            (&self.stereo_mask_full, &self.kinds_full[..])
+            (&self.stereo_mask_full, self.kinds_full.data())
         } else {
             (self.stereo.floor_mask(), self.stereo.match_kinds())
         };
@@ -410,14 +420,6 @@ impl Perceiver {
     pub fn mask(&self) -> &Gray {
         &self.mask
     }
-    /// The stereo floor mask of the last frame, at the frame size.
-    pub fn stereo_mask(&self) -> &Gray {
-        if self.stereo_scale == 2 {
-            &self.stereo_mask_full
-        } else {
-            self.stereo.floor_mask()
-        }
-    }
     /// The hole-filled disparity of the last frame, at the stereo size (see
     /// [`Perceiver::stereo_scale`]; disparities in pixels of that size).
     pub fn disparity(&self) -> &FloatMap {
@@ -452,7 +454,7 @@ fn halve(src: &Gray, dst: &mut Gray) {
     }
 }
 
-/// Nearest-neighbour 2x enlargement of a half-size mask (row-major, `dst.width() / 2` wide).
+/// Nearest-neighbour 2x enlargement of a half-size map (row-major, `dst.width() / 2` wide).
 fn double(src: &[u8], dst: &mut Gray) {
     let (w, h) = dst.size();
     let hw = w / 2;
