@@ -22,7 +22,9 @@
 //! Safety rules look only at the current frame, so smoothing never delays a Stop.
 //! The decider keeps a fixed-size history ([`heapless::Deque`]); it does not allocate.
 
+use crate::memory::{FloorBoundary, MemoryParams, ObstacleMemory};
 use crate::nav::{FREE_CAP_M, FreeSpace, HEADINGS_DEG, Label, MoveCmd, best_turn};
+use crate::rig::Rig;
 use serde::{Deserialize, Serialize};
 use std::fmt;
 
@@ -64,6 +66,10 @@ pub struct DecideConfig {
     /// in the new direction: the floor at the robot's feet along a new heading is outside the
     /// camera's view before the turn (default 20; 0 = always turn and step together).
     pub look_after_turn_deg: u8,
+    /// Remember where the floor mask showed obstacles, by dead reckoning, so that they still
+    /// stop the robot once they are in the blind zone at its feet or beside it (default true;
+    /// needs the rig: [`Decider::with_rig`]).
+    pub memory: bool,
 }
 
 impl Default for DecideConfig {
@@ -81,6 +87,7 @@ impl Default for DecideConfig {
             turn_after_stops: 3,
             escape_turns: 3,
             look_after_turn_deg: 20,
+            memory: true,
         }
     }
 }
@@ -150,6 +157,10 @@ pub struct Perception {
     pub probs: Option<[f32; 4]>,
     /// Stereo summary, if stereo produced a usable map.
     pub stereo: Option<StereoView>,
+    /// Where the floor ends in the classifier's floor mask, for the obstacle memory
+    /// ([`crate::memory`]); `None` when there was no mask, or while the robot moves (the pose of
+    /// a frame taken mid-move is not known).
+    pub boundary: Option<FloorBoundary>,
 }
 
 /// What to tell the robot.
@@ -248,7 +259,7 @@ impl fmt::Display for Reason {
                 write!(f, "obstacle {distance_m:.2} m ahead")
             }
             Reason::ClassifiedBlocked { prob } => write!(f, "classifier: blocked (p={prob:.2})"),
-            Reason::StereoBlocked => write!(f, "stereo: every heading blocked"),
+            Reason::StereoBlocked => write!(f, "stereo / obstacle memory: every heading blocked"),
             Reason::LowConfidence { prob } => write!(f, "low confidence (p={prob:.2})"),
             Reason::Clear {
                 label,
@@ -344,6 +355,8 @@ pub struct Decider {
     /// The direction of the turns in place since the last step: further turns in place keep
     /// it, so the robot does not rock left and right on the spot.
     turning: Option<i8>,
+    /// Obstacles seen in the floor mask, in the odometry frame (`cfg.memory` with a rig).
+    memory: Option<ObstacleMemory>,
 }
 
 /// Failed-move positions remembered.
@@ -367,7 +380,23 @@ impl Decider {
             odo: (0.0, 0.0, 0.0),
             bumps: heapless::Deque::new(),
             turning: None,
+            memory: None,
         })
+    }
+
+    /// Gives the decider the camera geometry, which the obstacle memory needs to tell which
+    /// remembered points a frame shows (no memory when `cfg.memory` is off).
+    pub fn with_rig(mut self, rig: &Rig) -> Decider {
+        self.memory = self
+            .cfg
+            .memory
+            .then(|| ObstacleMemory::new(rig, MemoryParams::default()));
+        self
+    }
+
+    /// The obstacle memory, if the decider has one.
+    pub fn memory(&self) -> Option<&ObstacleMemory> {
+        self.memory.as_ref()
     }
 
     pub fn config(&self) -> &DecideConfig {
@@ -390,6 +419,9 @@ impl Decider {
         self.odo = (0.0, 0.0, 0.0);
         self.bumps.clear();
         self.turning = None;
+        if let Some(m) = &mut self.memory {
+            m.clear();
+        }
     }
 
     /// The robot finished `cmd`, walking `travelled_m` (dead reckoning for the bump memory).
@@ -437,6 +469,17 @@ impl Decider {
 
     /// Decides for one frame.
     pub fn decide(&mut self, p: &Perception) -> Decision {
+        let merged;
+        let p = match &mut self.memory {
+            Some(mem) => {
+                if let Some(b) = &p.boundary {
+                    mem.observe(self.odo, b);
+                }
+                merged = with_memory(p, mem.free_space(self.odo));
+                &merged
+            }
+            None => p,
+        };
         let mut d = self.decide_inner(p);
         let look = self.cfg.look_after_turn_deg;
         if let Action::Move(m) = &mut d.action {
@@ -683,6 +726,38 @@ impl Decider {
     }
 }
 
+/// `p` with the obstacle memory's free distances `mem` merged into the stereo view: each
+/// heading keeps the shorter, and the nearest obstacle in the path is the nearer of the two.
+/// Without stereo the memory stands alone (it vouches for no floor: `seen_free` is 0).
+fn with_memory(p: &Perception, mem: FreeSpace) -> Perception {
+    let cap = FREE_CAP_M as f32;
+    let mem_nearest = (mem[3] < cap).then_some(mem[3]);
+    let nearer = |a: Option<f32>, b: Option<f32>| match (a, b) {
+        (Some(a), Some(b)) => Some(a.min(b)),
+        (a, b) => a.or(b),
+    };
+    let stereo = match p.stereo {
+        Some(s) => {
+            let mut v = s;
+            for (f, m) in v.free.iter_mut().zip(mem) {
+                *f = f.min(m);
+            }
+            for (f, m) in v.seen_free.iter_mut().zip(mem) {
+                *f = f.min(m);
+            }
+            v.nearest_m = nearer(s.nearest_m, mem_nearest);
+            Some(v)
+        }
+        None if p.probs.is_some() && mem.iter().any(|&f| f < cap) => Some(StereoView {
+            free: mem,
+            nearest_m: mem_nearest,
+            seen_free: [0.0; 7],
+        }),
+        None => None,
+    };
+    Perception { stereo, ..*p }
+}
+
 fn stop(then_turn_deg: Option<i8>, reason: Reason) -> Decision {
     Decision {
         action: Action::Stop { then_turn_deg },
@@ -753,6 +828,53 @@ mod tests {
     }
 
     #[test]
+    fn a_remembered_obstacle_in_the_blind_zone_stops_the_step() {
+        use crate::memory::{BoundaryFinder, test_mask};
+        let rig = Rig::default();
+        let finder = BoundaryFinder::new(&rig, MemoryParams::default());
+        // A low box 1.0..1.2 m ahead, 0.5 m wide: the first frame sees its foot at 1.0 m.
+        let boxed = |x: f64, y: f64| (1.0..1.2).contains(&x) && y.abs() < 0.25;
+        let far = finder.find(&test_mask(&rig, boxed));
+        // After a 0.4 m step it is 0.6..0.8 m ahead: below the view (the camera sees floor only
+        // from 0.83 m on), and the classifier and stereo see nothing.
+        let near = finder.find(&test_mask(&rig, |x, y| boxed(x + 0.4, y)));
+        let see = |b| Perception {
+            probs: probs(0.0, 0.9, 0.05, 0.05),
+            stereo: stereo([2.0; 7]),
+            boundary: b,
+        };
+        for with_memory in [true, false] {
+            let mut dec = decider();
+            if with_memory {
+                dec = dec.with_rig(&rig);
+            }
+            let d = dec.decide(&see(far));
+            let Action::Move(m) = d.action else {
+                panic!("{d:?}")
+            };
+            assert_eq!((m.turn_deg, m.forward_mm), (0, 400), "{d:?}");
+            dec.note_move_done(m, 0.4);
+            let d = dec.decide(&see(near));
+            // How far the robot would walk towards the box (its foot is 0.6 m ahead).
+            let towards = match d.action {
+                Action::Move(m) if m.turn_deg == 0 => m.forward_mm,
+                _ => 0,
+            };
+            if with_memory {
+                assert!(towards <= 260, "keeps the clearance: {d:?}");
+            } else {
+                assert_eq!(towards, 400, "blind without memory: {d:?}");
+            }
+        }
+        // A restart forgets it.
+        let mut dec = decider().with_rig(&rig);
+        dec.decide(&see(far));
+        assert!(!dec.memory().unwrap().points().is_empty());
+        dec.restart();
+        assert!(dec.memory().unwrap().points().is_empty());
+    }
+
+    #[test]
     fn defaults_are_valid_and_checked() {
         assert!(DecideConfig::default().validate().is_ok());
         let bad = DecideConfig {
@@ -782,6 +904,7 @@ mod tests {
         let d = decider().decide(&Perception {
             probs: probs(f32::NAN, 0.5, 0.5, 0.0),
             stereo: None,
+            boundary: None,
         });
         assert!(d.is_stop());
     }
@@ -793,6 +916,7 @@ mod tests {
             dec.decide(&Perception {
                 probs: probs(0.0, 1.0, 0.0, 0.0),
                 stereo: stereo([2.0; 7]),
+                boundary: None,
             });
         }
         // The obstacle appears: the very next frame stops (no smoothing lag), then turns to
@@ -801,6 +925,7 @@ mod tests {
         let d = dec.decide(&Perception {
             probs: probs(0.0, 1.0, 0.0, 0.0),
             stereo: stereo(free),
+            boundary: None,
         });
         assert_eq!(
             d.action,
@@ -816,6 +941,7 @@ mod tests {
         let d = decider().decide(&Perception {
             probs: probs(0.1, 0.1, 0.2, 0.6),
             stereo: None,
+            boundary: None,
         });
         assert_eq!(
             d.action,
@@ -827,6 +953,7 @@ mod tests {
         let d = decider().decide(&Perception {
             probs: None,
             stereo: stereo([0.2; 7]),
+            boundary: None,
         });
         assert!(d.is_stop());
         assert!(matches!(d.reason, Reason::ObstacleAhead { .. }));
@@ -838,6 +965,7 @@ mod tests {
                 nearest_m: None,
                 seen_free: [0.2; 7],
             }),
+            boundary: None,
         });
         assert!(d.is_stop());
         assert_eq!(d.reason, Reason::StereoBlocked);
@@ -848,6 +976,7 @@ mod tests {
         let d = decider().decide(&Perception {
             probs: probs(0.9, 0.05, 0.05, 0.0),
             stereo: stereo([2.0, 2.0, 2.0, 1.0, 0.8, 2.0, 1.2]),
+            boundary: None,
         });
         // The freest left heading is 20 deg; a turn that wide is made in place first.
         assert_eq!(
@@ -861,6 +990,7 @@ mod tests {
         let d = decider().decide(&Perception {
             probs: probs(0.9, 0.05, 0.05, 0.0),
             stereo: stereo([2.0, 2.0, 2.0, 1.0, 2.0, 1.5, 1.2]),
+            boundary: None,
         });
         assert_eq!(
             d.action,
@@ -876,6 +1006,7 @@ mod tests {
         let d = decider().decide(&Perception {
             probs: probs(0.0, 0.95, 0.05, 0.0),
             stereo: stereo([2.0, 2.0, 2.0, 1.0, 2.0, 2.0, 2.0]),
+            boundary: None,
         });
         // 1.0 m free, 0.35 m clearance: at most 650 mm; the full step is 400.
         assert_eq!(
@@ -888,12 +1019,14 @@ mod tests {
         let d = decider().decide(&Perception {
             probs: probs(0.0, 0.95, 0.05, 0.0),
             stereo: stereo([2.0, 2.0, 2.0, 0.7, 2.0, 2.0, 2.0]),
+            boundary: None,
         });
         // 0.7 m free is below stop+clearance: stereo overrides to the freest heading.
         assert!(matches!(d.reason, Reason::StereoOverride { .. }), "{:?}", d);
         let d = decider().decide(&Perception {
             probs: probs(0.3, 0.5, 0.2, 0.0),
             stereo: None,
+            boundary: None,
         });
         assert_eq!(
             d.action,
@@ -905,6 +1038,7 @@ mod tests {
         let d = decider().decide(&Perception {
             probs: probs(0.35, 0.3, 0.35, 0.0),
             stereo: None,
+            boundary: None,
         });
         assert!(matches!(d.reason, Reason::LowConfidence { .. }));
         assert!(d.is_stop());
@@ -922,6 +1056,7 @@ mod tests {
             let d = dec.decide(&Perception {
                 probs: probs(0.8, 0.1, 0.1, 0.0),
                 stereo: free,
+                boundary: None,
             });
             assert!(d.heading_deg() > 0);
         }
@@ -929,6 +1064,7 @@ mod tests {
         let d = dec.decide(&Perception {
             probs: probs(0.1, 0.1, 0.8, 0.0),
             stereo: free,
+            boundary: None,
         });
         assert!(d.heading_deg() > 0, "{d:?}");
         // A sustained change does, once the robot has stepped (until then turns in place keep
@@ -938,6 +1074,7 @@ mod tests {
             last = dec.decide(&Perception {
                 probs: probs(0.1, 0.1, 0.8, 0.0),
                 stereo: free,
+                boundary: None,
             });
         }
         assert!(last.heading_deg() > 0, "{last:?}");
@@ -951,6 +1088,7 @@ mod tests {
             let d = dec.decide(&Perception {
                 probs: probs(0.05, 0.9, 0.05, 0.0),
                 stereo: free,
+                boundary: None,
             });
             matches!(d.action, Action::Move(m) if m.forward_mm > 0)
         });
@@ -959,6 +1097,7 @@ mod tests {
             last = dec.decide(&Perception {
                 probs: probs(0.1, 0.1, 0.8, 0.0),
                 stereo: free,
+                boundary: None,
             });
         }
         assert!(last.heading_deg() < 0, "{last:?}");
@@ -970,6 +1109,7 @@ mod tests {
         let unsure = Perception {
             probs: probs(0.3, 0.32, 0.34, 0.04),
             stereo: None,
+            boundary: None,
         };
         assert_eq!(
             dec.decide(&unsure).action,
@@ -1053,6 +1193,7 @@ mod tests {
         let clear = Perception {
             probs: probs(0.05, 0.9, 0.03, 0.02),
             stereo: stereo([2.0; 7]),
+            boundary: None,
         };
         // Confident and clear: a straight step.
         let d = dec.decide(&clear);
@@ -1111,6 +1252,7 @@ mod tests {
         let d = dec.decide(&Perception {
             probs: probs(0.9, 0.05, 0.03, 0.02),
             stereo: stereo([2.0; 7]),
+            boundary: None,
         });
         let Action::Move(m) = d.action else {
             panic!("{d:?}")
@@ -1125,6 +1267,7 @@ mod tests {
         let d = dec.decide(&Perception {
             probs: probs(0.9, 0.05, 0.03, 0.02),
             stereo: stereo([2.0; 7]),
+            boundary: None,
         });
         assert!(matches!(d.action, Action::Move(m) if m.turn_deg == 30 && m.forward_mm == 400));
     }
@@ -1134,6 +1277,7 @@ mod tests {
         let d = decider().decide(&Perception {
             probs: probs(0.3, 0.0, 0.25, 0.45),
             stereo: stereo([2.0; 7]),
+            boundary: None,
         });
         assert!(
             matches!(d.reason, Reason::ClassifiedBlocked { .. }),

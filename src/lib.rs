@@ -33,7 +33,8 @@
 //!    Left / Straight / Right / Blocked.
 //! 6. **decide** (`decide`): fuses the classifier's probabilities with stereo free space,
 //!    applies safety rules (stop for near obstacles) and hysteresis, and gives a move with its
-//!    reason.
+//!    reason. It remembers where the floor mask showed obstacles ([`memory`]), by dead
+//!    reckoning, so they still count once they are in the blind zone at the robot's feet.
 //! 7. **link** ([`wire`], [`link`]): the move is encoded with postcard, authenticated with a
 //!    truncated HMAC-SHA256 and sent over UDP; the robot side executes each command at most once
 //!    and stops on its own when the agent goes quiet.
@@ -62,6 +63,7 @@ pub mod eval;
 pub mod image;
 pub mod imageio;
 pub mod link;
+pub mod memory;
 pub mod nav;
 pub mod nn;
 pub mod rig;

@@ -144,6 +144,8 @@ pub fn build(
         classifier,
         mask,
     )?;
-    let decider = Decider::new(cfg.decide.clone()).map_err(BuildError::Decide)?;
+    let decider = Decider::new(cfg.decide.clone())
+        .map_err(BuildError::Decide)?
+        .with_rig(perceiver.rig());
     Ok((perceiver, decider))
 }

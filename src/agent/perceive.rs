@@ -12,6 +12,7 @@ use crate::calib::Rectifier;
 use crate::classify::{Classifier, Probabilities};
 use crate::decide::{Perception, StereoView};
 use crate::image::{FloatMap, Gray, Rgb, rgb_to_gray};
+use crate::memory::{BoundaryFinder, MemoryParams};
 use crate::rig::Rig;
 use crate::source::StereoFrame;
 use crate::stereo::pipeline::{PipelineConfig, StereoPipeline};
@@ -111,6 +112,8 @@ pub struct Perceiver {
     gray: (Gray, Gray),
     seg_mask: Gray,
     mask: Gray,
+    /// Where the floor ends in the mask (for the decider's obstacle memory).
+    boundary: BoundaryFinder,
     // Last frame's results.
     probs: Option<Probabilities>,
     stereo_view: Option<StereoView>,
@@ -215,6 +218,7 @@ impl Perceiver {
             gray: (Gray::new(w, h), Gray::new(w, h)),
             seg_mask: Gray::new(w, h),
             mask: Gray::new(w, h),
+            boundary: BoundaryFinder::new(rig, MemoryParams::default()),
             probs: None,
             stereo_view: None,
             matched_fraction: 0.0,
@@ -401,6 +405,11 @@ impl Perceiver {
         Ok(Perception {
             probs: self.probs,
             stereo: self.stereo_view,
+            boundary: if have_mask {
+                self.boundary.find(&self.mask)
+            } else {
+                None
+            },
         })
     }
 

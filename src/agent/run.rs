@@ -398,6 +398,12 @@ impl<L: CommandLink> Agent<L> {
                         self.request_stop();
                         Decision::fault(Fault::Operator)
                     } else {
+                        // A frame taken while the robot walks has no known pose: it does not
+                        // go into the obstacle memory.
+                        let mut p = p;
+                        if matches!(self.in_flight, Some(Command::Move(_))) {
+                            p.boundary = None;
+                        }
                         let d = self.decider.decide(&p);
                         sent = self.act(&d, received_us);
                         d
