@@ -216,9 +216,6 @@ pub enum Reason {
     /// Turning in place on in the direction of the last turns: turning back towards `label`
     /// would undo them without a step in between.
     KeepTurning { label: Label },
-    /// The floor along the step has not been seen from anywhere yet (only this far, metres,
-    /// from the robot's centre): turning to look for floor that has (obstacle memory).
-    Unseen { seen_m: f32 },
     /// Stereo saw an obstacle this close in the path (metres).
     ObstacleAhead { distance_m: f32 },
     /// The classifier said Blocked with this probability.
@@ -260,12 +257,6 @@ impl fmt::Display for Reason {
             }
             Reason::ObstacleAhead { distance_m } => {
                 write!(f, "obstacle {distance_m:.2} m ahead")
-            }
-            Reason::Unseen { seen_m } => {
-                write!(
-                    f,
-                    "floor ahead never seen (only {seen_m:.2} m): turning to known floor"
-                )
             }
             Reason::ClassifiedBlocked { prob } => write!(f, "classifier: blocked (p={prob:.2})"),
             Reason::StereoBlocked => write!(f, "stereo / obstacle memory: every heading blocked"),
@@ -368,15 +359,6 @@ pub struct Decider {
     memory: Option<ObstacleMemory>,
 }
 
-/// Metres the robot walks before steps are limited to floor it has seen (see
-/// [`Decider::unseen_limit`]).
-const UNSEEN_WARMUP_M: f32 = 0.8;
-/// Distance from the robot's centre to its front plus a margin (m): a step of `s` needs seen
-/// floor up to `s + ROBOT_FRONT_M`.
-const ROBOT_FRONT_M: f32 = 0.28;
-/// Shortest step worth making (mm).
-const MIN_STEP_MM: u16 = 100;
-
 /// Failed-move positions remembered.
 const MAX_BUMPS: usize = 8;
 /// Distance from the robot's centre to its front, plus a margin (m).
@@ -444,14 +426,10 @@ impl Decider {
 
     /// The robot finished `cmd`, walking `travelled_m` (dead reckoning for the bump memory).
     pub fn note_move_done(&mut self, cmd: MoveCmd, travelled_m: f32) {
-        let from = self.odo;
         let (x, y, yaw) = &mut self.odo;
         *yaw += (cmd.turn_deg as f32).to_radians();
         *x += yaw.cos() * travelled_m;
         *y += yaw.sin() * travelled_m;
-        if let Some(m) = &mut self.memory {
-            m.walked(from, self.odo);
-        }
     }
 
     /// The robot reported `cmd` as failed after walking `travelled_m` (it bumped into
@@ -508,20 +486,13 @@ impl Decider {
             if look > 0 && m.turn_deg.unsigned_abs() >= look {
                 m.forward_mm = 0;
             }
-            let mut m = *m;
-            if let Some(u) = self.unseen_limit(&mut m, p) {
-                self.reset();
-                d = u;
-            } else {
-                d.action = Action::Move(m);
-                if m.forward_mm > 0 {
-                    if let Some((along, lateral)) = self.bump_in_path(&m) {
-                        // Something the robot bumped into before lies on this step's path:
-                        // turn away from it instead.
-                        let away = if lateral > 0.0 { -30 } else { 30 };
-                        self.reset();
-                        d = stop(Some(away), Reason::Remembered { distance_m: along });
-                    }
+            if m.forward_mm > 0 {
+                if let Some((along, lateral)) = self.bump_in_path(m) {
+                    // Something the robot bumped into before lies on this step's path: turn
+                    // away from it instead.
+                    let away = if lateral > 0.0 { -30 } else { 30 };
+                    self.reset();
+                    d = stop(Some(away), Reason::Remembered { distance_m: along });
                 }
             }
         }
@@ -554,39 +525,6 @@ impl Decider {
             }
         }
         d
-    }
-
-    /// Limits a step to floor that has been seen (now or before) or walked over, once the robot
-    /// has walked [`UNSEEN_WARMUP_M`] (before that it knows nothing around it and must go on
-    /// what it sees). A step with less than [`MIN_STEP_MM`] of seen floor becomes a turn in
-    /// place towards the heading with the most free and seen floor.
-    fn unseen_limit(&self, m: &mut MoveCmd, p: &Perception) -> Option<Decision> {
-        let mem = self.memory.as_ref()?;
-        if m.forward_mm == 0 || mem.walked_m() < UNSEEN_WARMUP_M {
-            return None;
-        }
-        let seen = mem.seen_extent(self.odo);
-        let i = crate::nav::heading_index(m.turn_deg as i32)?;
-        let room_mm = ((seen[i] - ROBOT_FRONT_M) * 1000.0).max(0.0) as u16;
-        if room_mm >= m.forward_mm {
-            return None;
-        }
-        if room_mm >= MIN_STEP_MM {
-            m.forward_mm = room_mm;
-            return None;
-        }
-        let mut known = seen;
-        if let Some(s) = &p.stereo {
-            for (k, f) in known.iter_mut().zip(s.free) {
-                *k = k.min(f);
-            }
-        }
-        known[3] = 0.0;
-        let (deg, _) = best_turn(&known);
-        Some(stop(
-            Some(if deg > 0 { 30 } else { -30 }),
-            Reason::Unseen { seen_m: seen[i] },
-        ))
     }
 
     fn decide_inner(&mut self, p: &Perception) -> Decision {

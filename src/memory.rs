@@ -56,9 +56,6 @@ pub struct Ray {
     /// farthest floor point checked.
     pub x: f32,
     pub y: f32,
-    /// Robot-frame floor point of the bottom row: the nearest floor the camera sees.
-    pub near_x: f32,
-    pub near_y: f32,
     pub end: RayEnd,
 }
 
@@ -197,14 +194,8 @@ impl BoundaryFinder {
                 x *= k;
                 y *= k;
             }
-            let (near_x, near_y) = self
-                .rig
-                .floor_point(u as f64 + 0.5, h as f64 - 0.5)
-                .unwrap_or((x, y));
             *ray = Ray {
                 u: u as f32 + 0.5,
-                near_x: near_x as f32,
-                near_y: near_y as f32,
                 end_v: match kind {
                     RayEnd::Hidden => h as f32,
                     _ => foot_v as f32,
@@ -221,125 +212,12 @@ impl BoundaryFinder {
 /// Robot pose in the odometry frame: `(x, y, yaw)`, metres and radians.
 pub type Pose = (f32, f32, f32);
 
-/// Side of a cell of the seen-floor grid (m).
-pub const CELL_M: f32 = 0.05;
-/// Cells per side of the seen-floor grid (6.4 m at 5 cm).
-pub const GRID: usize = 128;
-const WORDS: usize = GRID * GRID / 64;
-/// Radius of the robot's base (m): the floor under it is free.
-const ROBOT_RADIUS_M: f32 = 0.24;
-
-/// Which floor cells (odometry frame) have been seen as floor, or walked over: a bit grid that
-/// moves with the robot.
-#[derive(Clone, Debug)]
-struct SeenGrid {
-    bits: [u64; WORDS],
-    scratch: [u64; WORDS],
-    /// Absolute cell index of the grid's corner.
-    origin: (i32, i32),
-    empty: bool,
-}
-
-impl SeenGrid {
-    fn new() -> Self {
-        SeenGrid {
-            bits: [0; WORDS],
-            scratch: [0; WORDS],
-            origin: (-(GRID as i32) / 2, -(GRID as i32) / 2),
-            empty: true,
-        }
-    }
-
-    fn clear(&mut self) {
-        self.bits.fill(0);
-        self.origin = (-(GRID as i32) / 2, -(GRID as i32) / 2);
-        self.empty = true;
-    }
-
-    fn cell(x: f32, y: f32) -> (i32, i32) {
-        ((x / CELL_M).floor() as i32, (y / CELL_M).floor() as i32)
-    }
-
-    fn index(&self, c: (i32, i32)) -> Option<usize> {
-        let (i, j) = (c.0 - self.origin.0, c.1 - self.origin.1);
-        ((0..GRID as i32).contains(&i) && (0..GRID as i32).contains(&j))
-            .then(|| j as usize * GRID + i as usize)
-    }
-
-    fn get(&self, x: f32, y: f32) -> bool {
-        self.index(Self::cell(x, y))
-            .is_some_and(|k| self.bits[k / 64] >> (k % 64) & 1 == 1)
-    }
-
-    fn set(&mut self, x: f32, y: f32) {
-        if let Some(k) = self.index(Self::cell(x, y)) {
-            self.bits[k / 64] |= 1 << (k % 64);
-            self.empty = false;
-        }
-    }
-
-    /// Marks the cells along the segment from `a` to `b`.
-    fn set_segment(&mut self, a: (f32, f32), b: (f32, f32)) {
-        let len = ((b.0 - a.0).powi(2) + (b.1 - a.1).powi(2)).sqrt();
-        let n = (len / (CELL_M / 2.0)).ceil() as usize;
-        for k in 0..=n {
-            let t = if n == 0 { 0.0 } else { k as f32 / n as f32 };
-            self.set(a.0 + (b.0 - a.0) * t, a.1 + (b.1 - a.1) * t);
-        }
-    }
-
-    /// Marks the robot's base at `(x, y)`.
-    fn set_disc(&mut self, x: f32, y: f32) {
-        // Cells are marked by their offsets from the centre: a little over the radius covers
-        // every cell the base touches.
-        let r = ROBOT_RADIUS_M + CELL_M;
-        let n = (r / CELL_M).ceil() as i32;
-        for j in -n..=n {
-            for i in -n..=n {
-                let (dx, dy) = (i as f32 * CELL_M, j as f32 * CELL_M);
-                if dx * dx + dy * dy <= r * r {
-                    self.set(x + dx, y + dy);
-                }
-            }
-        }
-    }
-
-    /// Keeps the robot at least a quarter of the grid away from its edges, moving the grid by
-    /// whole cells (what falls off is forgotten).
-    fn recentre(&mut self, x: f32, y: f32) {
-        let c = Self::cell(x, y);
-        let (i, j) = (c.0 - self.origin.0, c.1 - self.origin.1);
-        let q = GRID as i32 / 4;
-        if (q..GRID as i32 - q).contains(&i) && (q..GRID as i32 - q).contains(&j) {
-            return;
-        }
-        let new = (c.0 - GRID as i32 / 2, c.1 - GRID as i32 / 2);
-        self.scratch.fill(0);
-        for nj in 0..GRID as i32 {
-            for ni in 0..GRID as i32 {
-                let old = (new.0 + ni, new.1 + nj);
-                if let Some(k) = self.index(old) {
-                    if self.bits[k / 64] >> (k % 64) & 1 == 1 {
-                        let nk = nj as usize * GRID + ni as usize;
-                        self.scratch[nk / 64] |= 1 << (nk % 64);
-                    }
-                }
-            }
-        }
-        std::mem::swap(&mut self.bits, &mut self.scratch);
-        self.origin = new;
-    }
-}
-
-/// Obstacle feet seen in past frames, and the floor seen or walked over, in the odometry frame.
+/// Obstacle feet seen in past frames, in the odometry frame.
 #[derive(Clone, Debug)]
 pub struct ObstacleMemory {
     rig: Rig,
     params: MemoryParams,
     points: heapless::Vec<(f32, f32), MAX_POINTS>,
-    seen: Box<SeenGrid>,
-    /// Metres walked since the memory was cleared.
-    walked_m: f32,
 }
 
 impl ObstacleMemory {
@@ -348,52 +226,7 @@ impl ObstacleMemory {
             rig: rig.clone(),
             params,
             points: heapless::Vec::new(),
-            seen: Box::new(SeenGrid::new()),
-            walked_m: 0.0,
         }
-    }
-
-    /// Metres walked since the memory was cleared.
-    pub fn walked_m(&self) -> f32 {
-        self.walked_m
-    }
-
-    /// The robot walked from `from` to `to` (odometry frame): the floor under its path is free.
-    pub fn walked(&mut self, from: Pose, to: Pose) {
-        let d = ((to.0 - from.0).powi(2) + (to.1 - from.1).powi(2)).sqrt();
-        self.walked_m += d;
-        self.seen.recentre(to.0, to.1);
-        let n = (d / CELL_M).ceil() as usize;
-        for k in 0..=n {
-            let t = if n == 0 { 1.0 } else { k as f32 / n as f32 };
-            self.seen
-                .set_disc(from.0 + (to.0 - from.0) * t, from.1 + (to.1 - from.1) * t);
-        }
-    }
-
-    /// How far along each heading the floor the robot's base would sweep has been seen (or
-    /// walked over), from the robot's centre: the strip as wide as the base is sampled every
-    /// cell along and at five lateral offsets; the first sample on floor never seen ends it.
-    pub fn seen_extent(&self, pose: Pose) -> FreeSpace {
-        let half = ROBOT_RADIUS_M - 0.02;
-        let mut f = [0.0f32; 7];
-        for (fi, &deg) in f.iter_mut().zip(HEADINGS_DEG.iter()) {
-            let h = pose.2 + (deg as f32).to_radians();
-            let (s, c) = h.sin_cos();
-            let mut along = 0.0f32;
-            'walk: while along < FREE_CAP_M as f32 {
-                for k in -2..=2 {
-                    let lat = half * k as f32 / 2.0;
-                    let (x, y) = (pose.0 + c * along - s * lat, pose.1 + s * along + c * lat);
-                    if !self.seen.get(x, y) {
-                        break 'walk;
-                    }
-                }
-                along += CELL_M;
-            }
-            *fi = along.min(FREE_CAP_M as f32);
-        }
-        f
     }
 
     /// Points remembered (odometry frame).
@@ -404,8 +237,6 @@ impl ObstacleMemory {
     /// Forgets everything.
     pub fn clear(&mut self) {
         self.points.clear();
-        self.seen.clear();
-        self.walked_m = 0.0;
     }
 
     /// Takes in one frame's boundary, seen from `pose`: forgets far points and points where
@@ -430,17 +261,6 @@ impl ObstacleMemory {
             (v as f32) < b.rays[i].end_v + 1.0
         });
         let (c, s) = (pose.2.cos(), pose.2.sin());
-        let odo = |x: f32, y: f32| (pose.0 + c * x - s * y, pose.1 + s * x + c * y);
-        // The floor seen: along each ray from the nearest visible floor to where it ends, and
-        // the floor under the robot.
-        self.seen.recentre(pose.0, pose.1);
-        if self.seen.empty {
-            self.seen.set_disc(pose.0, pose.1);
-        }
-        for r in b.rays.iter().filter(|r| r.end != RayEnd::Hidden) {
-            self.seen
-                .set_segment(odo(r.near_x, r.near_y), odo(r.x, r.y));
-        }
         for r in b.rays.iter().filter(|r| r.end != RayEnd::Open) {
             let p = (pose.0 + c * r.x - s * r.y, pose.1 + s * r.x + c * r.y);
             let m2 = self.params.merge_m * self.params.merge_m;
