@@ -20,8 +20,12 @@
 //!   before it meets a remembered point; it covers the blind zone and the sides the camera cannot
 //!   see.
 //!
-//! Hidden feet are stored `hidden_margin_m` nearer than the nearest floor the camera sees, since
-//! the obstacle may stand anywhere in front of it. Points farther than `radius_m` from the robot
+//! Hidden feet are stored `hidden_margin_m` (0.45 m) nearer than the nearest floor the camera
+//! sees (0.83 m on the default rig), since the obstacle may stand anywhere in front of it: at
+//! about 0.38 m they are inside the decider's stop distance, so something that fills the bottom
+//! of the view stops the robot instead of being approached. (With a 0.3 m margin, steps shortened
+//! to end 0.35 m before such a foot still touched the obstacle: `navcam sim drive --policy agent
+//! --worlds 50 --seed 1000` had 13 collisions, with 0.45 m it has 2.) Points farther than `radius_m` from the robot
 //! are forgotten (dead reckoning drifts). Everything is fixed-size: nothing is allocated per frame.
 
 use crate::image::Gray;
@@ -106,7 +110,7 @@ impl Default for MemoryParams {
             min_run: 4,
             range_m: 2.5,
             radius_m: 3.0,
-            hidden_margin_m: 0.3,
+            hidden_margin_m: 0.45,
             merge_m: 0.04,
         }
     }
@@ -389,7 +393,7 @@ mod tests {
         let b = f.find(&mask(&rig, |_, _| true)).unwrap();
         assert!(b.rays.iter().all(|r| r.end == RayEnd::Hidden));
         let free = b.free_space();
-        assert!(free[3] < 0.6, "{free:?}");
+        assert!(free[3] < 0.5, "inside the stop distance: {free:?}");
     }
 
     #[test]
