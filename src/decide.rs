@@ -552,7 +552,14 @@ impl Decider {
             if let Some(d) = s.nearest_m.filter(|&d| d < stop_d) {
                 let turn = freest_turn(Some(&s.free), probs.as_ref());
                 self.reset();
-                return stop(Some(turn), Reason::ObstacleAhead { distance_m: d });
+                // The same stop; when the classifier also calls it blocked, that is the reason.
+                let reason = match &probs {
+                    Some(q) if blocked_top(q) => Reason::ClassifiedBlocked {
+                        prob: q[Label::Blocked.index()],
+                    },
+                    _ => Reason::ObstacleAhead { distance_m: d },
+                };
+                return stop(Some(turn), reason);
             }
         }
         if let Some(q) = &probs {
@@ -773,6 +780,11 @@ fn side_slot(l: Label) -> usize {
     }
 }
 
+/// Whether Blocked is the classifier's most likely class.
+fn blocked_top(q: &[f32; 4]) -> bool {
+    q[Label::Blocked.index()] >= q[..3].iter().copied().fold(0.0f32, f32::max)
+}
+
 /// Longest step not exceeding `step` that stays `clearance` short of `free` (0 when none).
 fn step_within(step: u16, free: f32, clearance: f32) -> u16 {
     let room_mm = ((free - clearance) * 1000.0).max(0.0);
@@ -790,12 +802,34 @@ fn freest_heading(free: &FreeSpace) -> (i32, Label) {
     }
 }
 
-/// The turn after a stop: towards the freest non-zero heading by stereo, else 30 deg towards
-/// the classifier's likelier side, else 30 deg left.
+/// A side's free distance must beat the classifier's side by this much (m) to be taken
+/// instead of it after a stop.
+const SIDE_MARGIN_M: f32 = 0.5;
+
+/// The turn after a stop: towards the freest non-zero heading by stereo (and the obstacle
+/// memory), else 30 deg towards the classifier's likelier side, else 30 deg left. When the
+/// classifier prefers a side, its freest heading is taken unless the other side is clearly
+/// freer (by [`SIDE_MARGIN_M`]): the classifier has learnt which way scenes like this one open
+/// up, including floor outside the view, which free distances cannot say.
 fn freest_turn(free: Option<&FreeSpace>, probs: Option<&[f32; 4]>) -> i8 {
     match (free, probs) {
         (Some(f), _) if f.iter().any(|&v| v > 0.0) => {
-            let (deg, _) = best_turn(f);
+            let (mut deg, _) = best_turn(f);
+            if let Some(p) = probs {
+                let (pl, pr) = (p[Label::Left.index()], p[Label::Right.index()]);
+                // Headings of the classifier's side, widest last (ties go to the smaller turn).
+                let side: &[usize] = if pl > pr { &[4, 5, 6] } else { &[2, 1, 0] };
+                let mut best = side[0];
+                for &k in &side[1..] {
+                    if f[k] > f[best] {
+                        best = k;
+                    }
+                }
+                let i = crate::nav::heading_index(deg).expect("heading from table");
+                if f[best] + SIDE_MARGIN_M >= f[i] {
+                    deg = HEADINGS_DEG[best];
+                }
+            }
             // When even the best is short, turn as far as possible to look for a way out.
             let i = crate::nav::heading_index(deg).expect("heading from table");
             if (f[i] as f64) < crate::nav::BLOCKED_MAX_M {
@@ -872,6 +906,30 @@ mod tests {
         assert!(!dec.memory().unwrap().points().is_empty());
         dec.restart();
         assert!(dec.memory().unwrap().points().is_empty());
+    }
+
+    #[test]
+    fn after_a_stop_the_turn_follows_the_classifier_unless_the_other_side_is_clearly_freer() {
+        let left = [0.7, 0.1, 0.1, 0.1];
+        // The right is a little freer: the classifier's left wins.
+        let f = [1.2, 1.0, 0.9, 0.3, 0.9, 1.0, 1.0];
+        assert_eq!(freest_turn(Some(&f), Some(&left)), 20);
+        // Much freer: the right wins.
+        let f = [2.0, 1.0, 0.9, 0.3, 0.9, 1.0, 1.0];
+        assert_eq!(freest_turn(Some(&f), Some(&left)), -30);
+        // Without the classifier, the freest heading.
+        assert_eq!(freest_turn(Some(&f), None), -30);
+        // An obstacle ahead that the classifier also calls blocked stops with that reason.
+        let d = decider().decide(&Perception {
+            probs: probs(0.1, 0.05, 0.15, 0.7),
+            stereo: stereo([1.0, 1.0, 0.6, 0.3, 0.6, 1.0, 1.0]),
+            boundary: None,
+        });
+        assert!(
+            matches!(d.reason, Reason::ClassifiedBlocked { .. }),
+            "{d:?}"
+        );
+        assert_eq!(d.label(), Label::Blocked);
     }
 
     #[test]
