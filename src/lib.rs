@@ -38,6 +38,9 @@
 //!    truncated HMAC-SHA256 and sent over UDP; the robot side executes each command at most once
 //!    and stops on its own when the agent goes quiet.
 //!
+//! The thesis's other pipelines (CNNs on the colour image, on the stereo disparity, on both,
+//! and on a pretrained backbone) are [`cnn`]; they are compared with these in `models/README.md`.
+//!
 //! Models run through one tract helper, [`nn`] (load and optimise once, reuse the state);
 //! [`eval`] scores any pipeline on labelled data (`navcam eval --pipeline NAME`).
 //!
@@ -52,6 +55,7 @@ pub mod calib;
 pub mod capture;
 pub mod classify;
 pub mod clock;
+pub mod cnn;
 pub mod config;
 pub mod dashboard;
 pub mod dataset;

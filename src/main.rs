@@ -21,6 +21,8 @@ enum Command {
     Classify(cli::classify::Args),
     /// Segment the floor in RGB images and write each mask as PNG.
     Segment(cli::segment::Args),
+    /// Write the 101x101 inputs of the image CNNs (RGB, SGM disparity as JET / grey) as PNGs.
+    CnnInputs(cli::cnn_inputs::Args),
     /// Score a pipeline on labelled class folders (accuracy, recall, confusion matrix).
     Eval(cli::eval::Args),
     /// Print the documented default configuration or check a config file.
@@ -67,6 +69,7 @@ fn main() -> std::process::ExitCode {
         Command::Disparity(args) => cli::disparity::run(args),
         Command::Classify(args) => cli::classify::run(args),
         Command::Segment(args) => cli::segment::run(args),
+        Command::CnnInputs(args) => cli::cnn_inputs::run(args),
         Command::Eval(args) => cli::eval::run(args),
         Command::Config(a) => cli::config::run(a),
         Command::Keygen(args) => cli::keygen::run(args),

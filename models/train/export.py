@@ -74,6 +74,7 @@ def constants_to_initializers(path: Path) -> None:
     bounds as initializers of their own. The function computed is unchanged."""
     from onnx import numpy_helper
 
+    m = onnx.load(str(path))
     inits = {i.name: i for i in m.graph.initializer}
     keep = []
     for n in m.graph.node:

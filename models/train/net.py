@@ -66,14 +66,17 @@ def feature_side(arch: str, side: int = INPUT_SIDE) -> int:
 
 
 class PanoNavi(nn.Module):
-    def __init__(self, dropout: float = 0.5, softmax: bool = True, channels: int = CHANNELS, arch: str = "t44") -> None:
+    def __init__(
+        self, dropout: float = 0.5, softmax: bool = True, channels: int = CHANNELS, arch: str = "t44", in_channels: int = 1
+    ) -> None:
         super().__init__()
         if arch not in ARCHS:
             raise ValueError(f"unknown architecture {arch!r} (expected one of {sorted(ARCHS)})")
         self.arch = arch
         self.channels = channels
         layers: list[nn.Module] = []
-        c_in = 1
+        # 1 for floor masks; 3 (RGB, JET disparity) for the image CNNs of `pipelines.py`.
+        c_in = in_channels
         for pooled in ARCHS[arch]:
             if pooled:
                 layers += [nn.Conv2d(c_in, channels, kernel_size=4), nn.MaxPool2d(2)]

@@ -20,10 +20,14 @@ pub struct Args {
     /// Which pipeline makes the predictions. `agent` (the default): exactly the agent's
     /// decision on each stereo pair (*.left.png with *.right.png beside it: stereo, floor mask,
     /// classifier, fusion and safety; a Stop counts as Blocked unless it turns). `mask-gt`: the
-    /// classifier on each sample's ground-truth floor mask (*.floor.png).
+    /// classifier on each sample's ground-truth floor mask (*.floor.png). `seg`: the segmenter,
+    /// then the classifier. The thesis's image CNNs: `disp-jet`, `disp-gray` (navcam's SGM
+    /// disparity of the pair as a JET / grey image), `rgb` (the left image), `branched` (both),
+    /// `transfer` (pretrained EfficientNet-Lite0 layers on the left image).
     #[arg(long, default_value = "agent", value_parser = parse_pipeline)]
     pipeline: PipelineKind,
-    /// The direction classifier's model (default: the config's [models] classifier).
+    /// The direction classifier's model (default: the config's [models] classifier); for the
+    /// image-CNN pipelines, their model (default: models/cnn_NAME_int8.onnx).
     #[arg(long)]
     model: Option<PathBuf>,
     /// The agent's configuration (decide, stereo, models; see `navcam config --print-defaults`).
@@ -50,10 +54,13 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         Some(p) => Config::load(p)?,
         None => Config::default(),
     };
+    let cnn = args.pipeline.cnn_input().is_some();
     let config = PipelineConfig {
+        cnn_model: if cnn { args.model.clone() } else { None },
         classifier_model: args
             .model
             .clone()
+            .filter(|_| !cnn)
             .unwrap_or_else(|| agent.models.classifier.clone()),
         segmenter_model: args
             .segmenter

@@ -3,6 +3,7 @@
 pub mod bench;
 pub mod capture;
 pub mod classify;
+pub mod cnn_inputs;
 pub mod config;
 pub mod dataset;
 pub mod demo;

@@ -60,6 +60,8 @@ pub enum EvalError {
     Segment(#[from] SegmentError),
     #[error("unknown pipeline {name:?} (available: {available})")]
     UnknownPipeline { name: String, available: String },
+    #[error(transparent)]
+    Cnn(#[from] crate::cnn::CnnError),
 }
 
 /// Something that turns a labelled sample into class probabilities (order of [`Label::ALL`]).
@@ -84,19 +86,64 @@ pub enum PipelineKind {
     /// The floor segmenter on the left image, then the classifier on its mask (the thesis's
     /// segmentation -> PanoNavi pipeline, monocular).
     Seg,
+    /// navcam's SGM disparity of the pair as a JET colour image -> CNN (thesis: depth maps).
+    DispJet,
+    /// The same disparity as a grey image -> CNN.
+    DispGray,
+    /// The left colour image -> the table-4.4-style CNN.
+    Rgb,
+    /// Left colour image and grey disparity -> a two-branch CNN fused before its FC layers.
+    Branched,
+    /// The left colour image -> pretrained EfficientNet-Lite0 layers + a small trained head.
+    Transfer,
 }
 
 impl PipelineKind {
     /// Every pipeline, in the order `--help` lists them.
-    pub const ALL: [PipelineKind; 3] =
-        [PipelineKind::Agent, PipelineKind::MaskGt, PipelineKind::Seg];
+    pub const ALL: [PipelineKind; 8] = [
+        PipelineKind::Agent,
+        PipelineKind::MaskGt,
+        PipelineKind::Seg,
+        PipelineKind::DispJet,
+        PipelineKind::DispGray,
+        PipelineKind::Rgb,
+        PipelineKind::Branched,
+        PipelineKind::Transfer,
+    ];
 
     pub fn name(self) -> &'static str {
         match self {
             PipelineKind::Agent => "agent",
             PipelineKind::MaskGt => "mask-gt",
             PipelineKind::Seg => "seg",
+            PipelineKind::DispJet => "disp-jet",
+            PipelineKind::DispGray => "disp-gray",
+            PipelineKind::Rgb => "rgb",
+            PipelineKind::Branched => "branched",
+            PipelineKind::Transfer => "transfer",
         }
+    }
+
+    /// The input of an image-CNN pipeline ([`crate::cnn`]); `None` for the mask pipelines.
+    pub fn cnn_input(self) -> Option<crate::cnn::InputKind> {
+        use crate::cnn::InputKind;
+        match self {
+            PipelineKind::Agent | PipelineKind::MaskGt | PipelineKind::Seg => None,
+            PipelineKind::DispJet => Some(InputKind::DispJet),
+            PipelineKind::DispGray => Some(InputKind::DispGray),
+            PipelineKind::Rgb | PipelineKind::Transfer => Some(InputKind::Rgb),
+            PipelineKind::Branched => Some(InputKind::RgbDisp),
+        }
+    }
+
+    /// The committed model an image-CNN pipeline runs by default (`models/cnn_NAME_int8.onnx`).
+    pub fn default_cnn_model(self) -> Option<PathBuf> {
+        self.cnn_input().map(|_| {
+            PathBuf::from(format!(
+                "models/cnn_{}_int8.onnx",
+                self.name().replace('-', "_")
+            ))
+        })
     }
 
     pub fn describe(self) -> &'static str {
@@ -107,6 +154,19 @@ impl PipelineKind {
             PipelineKind::MaskGt => "the classifier on the ground-truth floor mask (*.floor.png)",
             PipelineKind::Seg => {
                 "the floor segmenter on the left image (*.left.png), then the classifier on its mask"
+            }
+            PipelineKind::DispJet => {
+                "a CNN on navcam's SGM disparity of the pair (*.left.png + *.right.png) as a JET image"
+            }
+            PipelineKind::DispGray => {
+                "a CNN on navcam's SGM disparity of the pair (*.left.png + *.right.png) as grey"
+            }
+            PipelineKind::Rgb => "a table-4.4-style CNN on the left colour image (*.left.png)",
+            PipelineKind::Branched => {
+                "a two-branch CNN on the left colour image and the pair's grey SGM disparity"
+            }
+            PipelineKind::Transfer => {
+                "pretrained EfficientNet-Lite0 layers + a trained head on the left colour image"
             }
         }
     }
@@ -144,6 +204,9 @@ pub struct PipelineConfig {
     pub agent: crate::config::Config,
     /// The floor segmenter's ONNX model.
     pub segmenter_model: PathBuf,
+    /// The image CNN's model for the CNN pipelines (default
+    /// [`PipelineKind::default_cnn_model`]).
+    pub cnn_model: Option<PathBuf>,
 }
 
 impl Default for PipelineConfig {
@@ -152,6 +215,7 @@ impl Default for PipelineConfig {
             classifier_model: PathBuf::from(crate::classify::DEFAULT_MODEL),
             agent: crate::config::Config::default(),
             segmenter_model: PathBuf::from(crate::segment::DEFAULT_MODEL),
+            cnn_model: None,
         }
     }
 }
@@ -174,7 +238,87 @@ pub fn build(kind: PipelineKind, config: &PipelineConfig) -> Result<Box<dyn Pipe
         }
         PipelineKind::MaskGt => Box::new(MaskGt::new(&config.classifier_model)?),
         PipelineKind::Seg => Box::new(Seg::new(&config.segmenter_model, &config.classifier_model)?),
+        PipelineKind::DispJet
+        | PipelineKind::DispGray
+        | PipelineKind::Rgb
+        | PipelineKind::Branched
+        | PipelineKind::Transfer => {
+            let model = config
+                .cnn_model
+                .clone()
+                .or_else(|| kind.default_cnn_model())
+                .expect("CNN pipelines have a default model");
+            Box::new(ImageCnn::new(kind, &model)?)
+        }
     })
+}
+
+/// The image-CNN pipelines (`disp-jet`, `disp-gray`, `rgb`, `branched`, `transfer`): the left
+/// image, and for the disparity kinds the right one, through [`crate::cnn::CnnPipeline`].
+pub struct ImageCnn {
+    kind: PipelineKind,
+    cnn: crate::cnn::CnnPipeline,
+}
+
+impl ImageCnn {
+    /// Loads the model for the pipeline `kind` (one with [`PipelineKind::cnn_input`]).
+    pub fn new(kind: PipelineKind, model: &Path) -> Result<ImageCnn, EvalError> {
+        let input = kind.cnn_input().ok_or_else(|| EvalError::Build {
+            pipeline: kind.name(),
+            reason: "not an image-CNN pipeline".into(),
+        })?;
+        Ok(ImageCnn {
+            kind,
+            cnn: crate::cnn::CnnPipeline::load(model, input)?,
+        })
+    }
+
+    /// The stereo, input and model stages.
+    pub fn cnn(&mut self) -> &mut crate::cnn::CnnPipeline {
+        &mut self.cnn
+    }
+}
+
+impl Pipeline for ImageCnn {
+    fn name(&self) -> &'static str {
+        self.kind.name()
+    }
+
+    fn predict(&mut self, sample: &Sample) -> Result<Probabilities, EvalError> {
+        let pipeline = self.kind.name();
+        let missing = |what| EvalError::MissingPart {
+            id: sample.id.clone(),
+            label: sample.label,
+            what,
+            pipeline,
+        };
+        let left = read_rgb(
+            sample
+                .left
+                .as_ref()
+                .ok_or_else(|| missing("left image (*.left.png)"))?,
+        )?;
+        let right = if self.cnn.kind().needs_disparity() {
+            Some(read_rgb(
+                sample
+                    .right
+                    .as_ref()
+                    .ok_or_else(|| missing("right image (*.right.png)"))?,
+            )?)
+        } else {
+            None
+        };
+        self.cnn
+            .predict(&left, right.as_ref())
+            .map_err(|e| match e {
+                crate::cnn::CnnError::PairSize { .. }
+                | crate::cnn::CnnError::DisparitySize { .. } => EvalError::Sample {
+                    id: sample.id.clone(),
+                    reason: e.to_string(),
+                },
+                e => e.into(),
+            })
+    }
 }
 
 /// `seg`: the floor segmenter on the sample's left image, then the classifier on the mask.
