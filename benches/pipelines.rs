@@ -6,7 +6,7 @@
 //! input + network). Defaults: the committed models `models/cnn_*_int8.onnx` and the first pair
 //! of `tests/data/cnn`. Prints a table and ends with one JSON line.
 
-use navcam::cnn::{CnnPipeline, DisparityStage};
+use navcam::cnn::{CnnPipeline, DisparityStage, InputMaker};
 use navcam::eval::{PipelineKind, read_class_folders};
 use navcam::imageio::read_rgb;
 use std::collections::BTreeMap;
@@ -101,18 +101,17 @@ fn main() {
         let needs = k.cnn_input().unwrap().needs_disparity();
         p.prepare(left.width(), left.height()).unwrap();
         let r = needs.then_some(&right);
-        let input = time(iters, || {
-            std::hint::black_box(p.make_input(&left, r).unwrap());
+        // The input alone, from a disparity computed beforehand.
+        let n = stereo.num_disp();
+        let disp = stereo.compute(&left, &right).unwrap().clone();
+        let mut maker = InputMaker::new(k.cnn_input().unwrap());
+        let input_only = time(iters, || {
+            std::hint::black_box(
+                maker
+                    .make(Some(&left), needs.then_some((&disp, n)))
+                    .unwrap(),
+            );
         });
-        // The input alone: the time of make_input less the stereo inside it.
-        let input_only = if needs {
-            (
-                (input.0 - stereo_ms.0).max(0.0),
-                (input.1 - stereo_ms.1).max(0.0),
-            )
-        } else {
-            input
-        };
         p.make_input(&left, r).unwrap();
         let planes = p.maker().planes().to_vec();
         let net = time(iters, || {

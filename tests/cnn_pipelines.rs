@@ -45,9 +45,19 @@ fn committed_models_run_on_int8_kernels_and_give_probabilities() {
             .iter()
             .filter(|o| o.is_int8_compute())
             .count();
+        let float = p
+            .classifier()
+            .ops()
+            .iter()
+            .filter(|o| o.is_float_compute())
+            .count();
+        eprintln!("{kind}: {int8} int8 and {float} float conv/matmul nodes");
         // Every vanilla / branched conv and FC layer is quantised (4 convs + 2 FC per branch);
         // the transfer model keeps its depthwise convs in float but runs the rest in int8.
         assert!(int8 >= 6, "{kind}: only {int8} int8 conv/matmul nodes");
+        if kind != PipelineKind::Transfer {
+            assert_eq!(float, 0, "{kind}: {float} conv/matmul nodes run in float");
+        }
         let mut seen = std::collections::BTreeSet::new();
         for s in &samples {
             let left = read_rgb(s.left.as_ref().unwrap()).unwrap();
