@@ -218,6 +218,26 @@ def fit(model, forward, x_tr, y_tr, x_va, y_va, args, cfg, gen, np_gen, make_bat
     return best[1], stopped, history
 
 
+def quantise(args, float_out: Path, x_tr: np.ndarray, kind: str) -> None:
+    """int8 QOperator export of `float_out` to `args.out`, calibrated on `args.calibration`
+    training inputs drawn with a fresh generator of `args.seed`; writes the metadata."""
+    calib_idx = np.random.default_rng(args.seed).choice(len(x_tr), size=min(args.calibration, len(x_tr)), replace=False)
+    calib = x_tr[calib_idx].astype(np.float32) / 255.0
+    if args.model == "transfer":
+        # As the segmenter, the depthwise convs stay float (tract's int8 depthwise path is slow)
+        # and ReLU6 (Clip) is fused into the QLinearConvs; unlike it, per-channel weights: with
+        # per-tensor ones tract's int8 model lost 8 points on the validation split (68.4 % vs
+        # 76.9 % per-channel, float 76.5 %).
+        g = onnx.load(str(float_out))
+        exclude = tuple(n.name for n in g.graph.node if n.op_type == "Conv" and any(a.name == "group" and a.i > 1 for a in n.attribute))
+        export.quantise(float_out, args.out, calib, input_name=INPUT_NAME, op_types=["Conv", "Clip", "Relu", "MatMul"],
+                        per_channel=True, exclude=exclude)
+    else:
+        export.quantise(float_out, args.out, calib, input_name=INPUT_NAME)
+    for path in (float_out, args.out):
+        export.set_metadata(path, {"navcam.input": kind, "navcam.fit": "letterbox"})
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("model", choices=sorted(MODELS))
@@ -240,6 +260,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--calibration", type=int, default=256, help="training inputs used to calibrate int8")
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--requantise", type=Path, metavar="FLOAT_ONNX", help="no training: redo the int8 export of this float model (as a run would)")
     args = ap.parse_args(argv)
 
     t0 = time.time()
@@ -255,6 +276,10 @@ def main(argv: list[str] | None = None) -> int:
     rep = datasets.load_class_folders(args.data, "floor")
     train_s, val_s = split(rep.samples, args.val_fraction, args.seed)
     x_tr, y_tr = load_inputs(train_s, args.inputs, parts)
+    if args.requantise:
+        quantise(args, args.requantise, x_tr, kind)
+        print(json.dumps({"int8": str(args.out), "bytes": args.out.stat().st_size, "sha256": export.sha256(args.out)}))
+        return 0
     x_va, y_va = load_inputs(val_s, args.inputs, parts)
     counts = {
         "train": {LABELS[c]: int((y_tr == c).sum()) for c in range(NUM_CLASSES)},
@@ -324,19 +349,7 @@ def main(argv: list[str] | None = None) -> int:
     model.softmax = True
     export.export_float(model, float_out, side=SIDE, channels=x_tr.shape[1], input_name=INPUT_NAME)
     export.constants_to_initializers(float_out)
-    calib_idx = np_gen.choice(len(x_tr), size=min(args.calibration, len(x_tr)), replace=False)
-    calib = (x_tr[calib_idx].astype(np.float32) / 255.0)
-    if args.model == "transfer":
-        # As the segmenter: depthwise convs stay float (tract's int8 depthwise path is slow),
-        # per-tensor weights; ReLU6 (Clip) is fused into the QLinearConvs.
-        g = onnx.load(str(float_out))
-        exclude = tuple(n.name for n in g.graph.node if n.op_type == "Conv" and any(a.name == "group" and a.i > 1 for a in n.attribute))
-        export.quantise(float_out, args.out, calib, input_name=INPUT_NAME, op_types=["Conv", "Clip", "Relu", "MatMul"],
-                        per_channel=False, exclude=exclude)
-    else:
-        export.quantise(float_out, args.out, calib, input_name=INPUT_NAME)
-    for path in (float_out, args.out):
-        export.set_metadata(path, {"navcam.input": kind, "navcam.fit": "letterbox"})
+    quantise(args, float_out, x_tr, kind)
     p_float = run_onnxruntime(float_out, x_va)
     p_int8 = run_onnxruntime(args.out, x_va)
     report = {
