@@ -6,6 +6,7 @@ use navcam::calib::{Rectifier, RectifyOptions, StereoCalibration};
 use navcam::clock::{Clock, MonotonicClock};
 use navcam::image::{FloatMap, Gray, Rgb};
 use navcam::imageio::{read_gray, write_pfm, write_rgb};
+use navcam::sim::render::thread_cpu_ns;
 use navcam::stereo::colormap::{ColorMap, render_disparity};
 use navcam::stereo::sgm::Paths;
 use navcam::stereo::{MatcherConfig, Method, StereoMatcher};
@@ -89,12 +90,16 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let mut disp = FloatMap::new(w, h);
     let clock = MonotonicClock::new();
     let mut times = Vec::with_capacity(args.repeat);
+    // Thread CPU time too: robust to a loaded machine (meaningful for one thread).
+    let mut cpu = Vec::with_capacity(args.repeat);
     for _ in 0..args.repeat {
-        let t0 = clock.now_us();
+        let (t0, c0) = (clock.now_us(), thread_cpu_ns());
         matcher.compute(&left, &right, &mut disp)?;
+        cpu.push((thread_cpu_ns() - c0) as f64 / 1e6);
         times.push((clock.now_us() - t0) as f64 / 1000.0);
     }
     times.sort_by(f64::total_cmp);
+    cpu.sort_by(f64::total_cmp);
     write_pfm(&args.out, &disp)?;
     if let Some(png) = &args.png {
         let mut rgb = Rgb::default();
@@ -113,6 +118,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         "repeat": args.repeat,
         "median_ms": times[times.len() / 2],
         "min_ms": times[0],
+        "cpu_ms": cpu[cpu.len() / 2],
         "matched_fraction": matcher.matched_pixels() as f64 / n,
         "density": valid as f64 / n,
         "out": args.out.display().to_string(),
