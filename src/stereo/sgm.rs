@@ -129,6 +129,7 @@ struct Band {
     disp_r: Vec<i32>,
     right_min: Vec<u16>,
     window: Vec<u16>,
+    iota: Vec<u16>,
 }
 
 /// The semi-global matcher, with every buffer allocated for one image size.
@@ -238,6 +239,7 @@ impl SgmMatcher {
                 disp_r: vec![0; width],
                 right_min: vec![0x7fff; width + d + 16],
                 window: vec![0; d],
+                iota: (0..d as u16).collect(),
             });
         }
         Ok(SgmMatcher {
@@ -472,6 +474,7 @@ fn band_generic<V: Lanes>(ctx: &Ctx, band: &mut Band, out: &mut [f32], kind: &mu
                 disp_r: &mut band.disp_r,
                 right_min: &mut band.right_min,
                 window: &mut band.window,
+                iota: &band.iota,
             };
             finish_row::<V>(
                 ctx,
@@ -515,6 +518,7 @@ fn band_generic<V: Lanes>(ctx: &Ctx, band: &mut Band, out: &mut [f32], kind: &mu
                 disp_r: &mut band.disp_r,
                 right_min: &mut band.right_min,
                 window: &mut band.window,
+                iota: &band.iota,
             };
             finish_row::<V>(
                 ctx,
@@ -532,6 +536,8 @@ struct RowScratch<'a> {
     disp_r: &'a mut [i32],
     right_min: &'a mut [u16],
     window: &'a mut [u16],
+    /// `0, 1, ..., d - 1`.
+    iota: &'a [u16],
 }
 
 fn reset_paths(band: &mut Band, w: usize, d: usize, ds: usize) {
@@ -707,23 +713,111 @@ unsafe fn pass_row<V: Lanes>(
     }
 }
 
-/// Winner-takes-all over `sum` (modified temporarily), then uniqueness, the left-right check
-/// against the right view's winners (`argmin_d S(xr + d, d)`) and sub-pixel refinement.
+/// Winner-takes-all over `sum`, then uniqueness, the left-right check against the right view's
+/// winners (`argmin_d S(xr + d, d)`, the smallest such `d` on ties) and sub-pixel refinement.
 #[inline(always)]
 fn finish_row<V: Lanes>(
     ctx: &Ctx,
     sum: &mut [u16],
-    sc: RowScratch,
+    mut sc: RowScratch,
     out: &mut [f32],
     kind: &mut [u8],
 ) {
+    let d = ctx.d;
+    let p = ctx.params;
+    // Packed sums `S << bits | d` order by sum, then by disparity: one minimum gives the
+    // winner and its (smallest) disparity, for the left view and, through a sliding window,
+    // for the right one. Where they do not fit the lanes, the sums are searched as they are.
+    let bits = usize::BITS - (d - 1).leading_zeros();
+    let paths = match p.paths {
+        Paths::Five => 5,
+        Paths::Eight => 8,
+    };
+    let smax = paths * (p.census.bits() as u32 + p.p2 as u32);
+    if (smax << bits) | ((1 << bits) - 1) <= V::MAX as u32 {
+        finish_packed::<V>(ctx, sum, &mut sc, bits);
+    } else {
+        finish_plain::<V>(ctx, sum, &mut sc);
+    }
+    finish_pixels(ctx, &sc, out, kind);
+}
+
+/// [`finish_row`]'s winners with packed sums (`bits` bits of disparity).
+#[inline(always)]
+fn finish_packed<V: Lanes>(ctx: &Ctx, sum: &[u16], sc: &mut RowScratch, bits: u32) {
+    let (w, d) = (ctx.w, ctx.d);
+    let p = ctx.params;
+    let nk = d / V::LANES;
+    let l = V::LANES;
+    let mask = (1u16 << bits) - 1;
+    let lr = p.lr_max_diff.is_some();
+    let win = &mut *sc.window;
+    win.fill(u16::MAX);
+    let wp = win.as_mut_ptr();
+    let iota = sc.iota.as_ptr();
+    let disp_r = &mut *sc.disp_r;
+    // SAFETY: sum holds w * d values, win and iota d.
+    unsafe {
+        for x in 0..w {
+            let sp = sum.as_ptr().add(x * d);
+            // A sliding window of running minima, `win[j]` for right pixel `x - j`: each left
+            // pixel shifts it one lane up and takes the minimum with its packed sums; what
+            // leaves at `j = d - 1` is final.
+            if lr && x >= d {
+                disp_r[x - d] = (V::load(wp.add(d - l)).last() & mask) as i32;
+            }
+            let mut mv = V::splat(u16::MAX);
+            let mut prev = V::splat(u16::MAX);
+            for k in 0..nk {
+                let pk = V::load(sp.add(k * l))
+                    .shl(bits)
+                    .or(V::load(iota.add(k * l)));
+                mv = mv.min(pk);
+                if lr {
+                    let old = V::load(wp.add(k * l));
+                    old.shift_in(prev).min(pk).store(wp.add(k * l));
+                    prev = old;
+                }
+            }
+            let m = mv.hmin();
+            let best = (m & mask) as usize;
+            let min = m >> bits;
+            let second = if p.uniqueness > 0 {
+                let mut mv = V::splat(0x7fff);
+                for k in 0..nk {
+                    mv = mv.min(V::load(sp.add(k * l)).exclude_near((k * l) as u16, best as u16));
+                }
+                mv.hmin()
+            } else {
+                u16::MAX
+            };
+            sc.wta[x] = Wta {
+                best: best as u16,
+                min,
+                second,
+                minus: if best > 0 { *sp.add(best - 1) } else { min },
+                plus: if best + 1 < d { *sp.add(best + 1) } else { min },
+            };
+        }
+    }
+    if lr {
+        for xr in w.saturating_sub(d)..w {
+            // Right pixel xr was last updated by x = w - 1 at j = w - 1 - xr.
+            disp_r[xr] = (win[w - 1 - xr] & mask) as i32;
+        }
+    }
+}
+
+/// [`finish_row`]'s winners from the sums as they are.
+#[inline(always)]
+fn finish_plain<V: Lanes>(ctx: &Ctx, sum: &[u16], sc: &mut RowScratch) {
     let (w, d) = (ctx.w, ctx.d);
     let p = ctx.params;
     let nk = d / V::LANES;
     let l = V::LANES;
     for x in 0..w {
-        let row = &mut sum[x * d..(x + 1) * d];
-        let sp = row.as_mut_ptr();
+        let row = &sum[x * d..(x + 1) * d];
+        let sp = row.as_ptr();
         // SAFETY: `row` has d = nk * LANES values.
         unsafe {
             let mut mv = V::load(sp);
@@ -812,33 +906,41 @@ fn finish_row<V: Lanes>(
             }
         }
     }
+}
+
+/// [`finish_row`]'s checks and sub-pixel refinement per pixel, from the winners.
+#[inline(always)]
+fn finish_pixels(ctx: &Ctx, sc: &RowScratch, out: &mut [f32], kind: &mut [u8]) {
+    let (w, d) = (ctx.w, ctx.d);
+    let p = ctx.params;
+    // Branch-free: which check fails depends on the image, not on anything predictable.
     for x in 0..w {
         let r = sc.wta[x];
         let b = r.best as usize;
         let unique = p.uniqueness == 0
             || (r.second as u32) * (100 - p.uniqueness.min(99)) >= (r.min as u32) * 100;
-        if b > x || !unique {
-            out[x] = INVALID;
-            kind[x] = Invalid::Mismatch as u8;
-            continue;
-        }
-        if let Some(maxdiff) = p.lr_max_diff {
-            let dr = sc.disp_r[x - b];
-            if dr < 0 || (dr - b as i32).abs() > maxdiff as i32 {
-                out[x] = INVALID;
-                kind[x] = Invalid::Occluded as u8;
-                continue;
+        let mismatch = (b > x) | !unique;
+        let occluded = match p.lr_max_diff {
+            Some(maxdiff) => {
+                let dr = sc.disp_r[x.saturating_sub(b)];
+                (dr < 0) | ((dr - b as i32).abs() > maxdiff as i32)
             }
-        }
-        kind[x] = Invalid::Valid as u8;
-        let mut disp = b as f32;
-        if p.subpixel && b > 0 && b + 1 < d {
-            // Equiangular (V-shaped) fit: census costs are L1-like, for which a parabola
-            // pulls sub-pixel positions towards integers.
-            let (m, a, c) = (r.min as i32, r.minus as i32, r.plus as i32);
-            let denom = 2 * (a - m).max(c - m).max(1);
-            disp += ((a - c) as f32 / denom as f32).clamp(-0.5, 0.5);
-        }
-        out[x] = disp;
+            None => false,
+        };
+        // Equiangular (V-shaped) fit: census costs are L1-like, for which a parabola pulls
+        // sub-pixel positions towards integers.
+        let (m, a, c) = (r.min as i32, r.minus as i32, r.plus as i32);
+        let denom = 2 * (a - m).max(c - m).max(1);
+        let frac = ((a - c) as f32 / denom as f32).clamp(-0.5, 0.5);
+        let sub = p.subpixel & (b > 0) & (b + 1 < d);
+        let disp = b as f32 + if sub { frac } else { 0.0 };
+        out[x] = if mismatch | occluded { INVALID } else { disp };
+        kind[x] = if mismatch {
+            Invalid::Mismatch as u8
+        } else if occluded {
+            Invalid::Occluded as u8
+        } else {
+            Invalid::Valid as u8
+        };
     }
 }

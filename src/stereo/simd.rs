@@ -94,7 +94,14 @@ pub trait Lanes: Copy {
     unsafe fn store(self, p: *mut u16);
     fn splat(v: u16) -> Self;
     fn add(self, o: Self) -> Self;
+    /// Minimum, exact for lane values up to [`Lanes::MAX`].
     fn min(self, o: Self) -> Self;
+    /// Largest lane value [`Lanes::min`] and [`Lanes::hmin`] handle (SSE2 has only a signed
+    /// minimum).
+    const MAX: u16;
+    fn or(self, o: Self) -> Self;
+    /// Every lane shifted left by `s` bits (`s < 16`).
+    fn shl(self, s: u32) -> Self;
     /// Minimum over the lanes.
     fn hmin(self) -> u16;
     /// Bits per lane in [`Lanes::eq_lanes`] masks.
@@ -175,6 +182,15 @@ impl Lanes for Scalar {
     #[inline(always)]
     fn min(self, o: Self) -> Self {
         Scalar(std::array::from_fn(|i| self.0[i].min(o.0[i])))
+    }
+    const MAX: u16 = u16::MAX;
+    #[inline(always)]
+    fn or(self, o: Self) -> Self {
+        Scalar(std::array::from_fn(|i| self.0[i] | o.0[i]))
+    }
+    #[inline(always)]
+    fn shl(self, s: u32) -> Self {
+        Scalar(std::array::from_fn(|i| self.0[i] << s))
     }
     #[inline(always)]
     fn hmin(self) -> u16 {
@@ -335,6 +351,15 @@ mod x86 {
             // Signed minimum: every value the matcher keeps in u16 lanes is below 0x8000.
             unsafe { Sse2(_mm_min_epi16(self.0, o.0)) }
         }
+        const MAX: u16 = 0x7fff;
+        #[inline(always)]
+        fn or(self, o: Self) -> Self {
+            unsafe { Sse2(_mm_or_si128(self.0, o.0)) }
+        }
+        #[inline(always)]
+        fn shl(self, s: u32) -> Self {
+            unsafe { Sse2(_mm_sll_epi16(self.0, _mm_cvtsi32_si128(s as i32))) }
+        }
         #[inline(always)]
         fn hmin(self) -> u16 {
             unsafe {
@@ -466,6 +491,15 @@ mod x86 {
         #[inline(always)]
         fn min(self, o: Self) -> Self {
             unsafe { Avx2(_mm256_min_epu16(self.0, o.0)) }
+        }
+        const MAX: u16 = u16::MAX;
+        #[inline(always)]
+        fn or(self, o: Self) -> Self {
+            unsafe { Avx2(_mm256_or_si256(self.0, o.0)) }
+        }
+        #[inline(always)]
+        fn shl(self, s: u32) -> Self {
+            unsafe { Avx2(_mm256_sll_epi16(self.0, _mm_cvtsi32_si128(s as i32))) }
         }
         #[inline(always)]
         fn hmin(self) -> u16 {
@@ -634,6 +668,15 @@ mod arm {
         fn min(self, o: Self) -> Self {
             unsafe { Neon(vminq_u16(self.0, o.0)) }
         }
+        const MAX: u16 = u16::MAX;
+        #[inline(always)]
+        fn or(self, o: Self) -> Self {
+            unsafe { Neon(vorrq_u16(self.0, o.0)) }
+        }
+        #[inline(always)]
+        fn shl(self, s: u32) -> Self {
+            unsafe { Neon(vshlq_u16(self.0, vdupq_n_s16(s as i16))) }
+        }
         #[inline(always)]
         fn hmin(self) -> u16 {
             unsafe { vminvq_u16(self.0) }
@@ -746,6 +789,18 @@ mod tests {
             assert!((0..n).all(|i| out[i] == data[i] + data[n + i]));
             a.min(b).store(out.as_mut_ptr());
             assert!((0..n).all(|i| out[i] == data[i].min(data[n + i])));
+            a.or(b).store(out.as_mut_ptr());
+            assert!((0..n).all(|i| out[i] == data[i] | data[n + i]));
+            for sh in [0, 1, 6, 15] {
+                a.shl(sh).store(out.as_mut_ptr());
+                assert!((0..n).all(|i| out[i] == data[i] << sh), "shl {sh}");
+            }
+            // Up to MAX, minima are exact.
+            let big: Vec<u16> = (0..2 * n as u16).map(|i| V::MAX - i * 3).collect();
+            let (x, y) = (V::load(big.as_ptr()), V::load(big.as_ptr().add(n)));
+            x.min(y).store(out.as_mut_ptr());
+            assert!((0..n).all(|i| out[i] == big[i].min(big[n + i])));
+            assert_eq!(y.hmin(), *big[n..].iter().min().unwrap());
             assert_eq!(a.hmin(), *data[..n].iter().min().unwrap());
             assert_eq!(
                 a.first_eq(data[3]),
