@@ -294,15 +294,17 @@ impl HoleFiller {
         // in the row below.
         const DX_BELOW: [isize; 3] = [0, -1, 1];
         for j in 0..3 {
-            let pk = &mut self.below_k[j * n..(j + 1) * n];
-            let pg = &mut self.below_g[j * n..(j + 1) * n];
-            pk[(h - 1) * w..].fill(NONE);
-            for y in (0..h - 1).rev() {
-                let (ck, nk) = pk[y * w..(y + 2) * w].split_at_mut(w);
-                let (cg, ng) = pg[y * w..(y + 2) * w].split_at_mut(w);
-                let r = (y + 1) * w;
-                let (pk, pv, pg) = (&keys[r..r + w], &valid[r..r + w], &g[r..r + w]);
-                propagate(DX_BELOW[j], pk, pv, pg, nk, ng, ck, cg);
+            self.below_k[j * n + (h - 1) * w..(j + 1) * n].fill(NONE);
+        }
+        // Row by row, the three directions together (each row of the map is read once).
+        for y in (0..h - 1).rev() {
+            let r = (y + 1) * w;
+            let (pk, pv, pg) = (&keys[r..r + w], &valid[r..r + w], &g[r..r + w]);
+            for (j, &dx) in DX_BELOW.iter().enumerate() {
+                let o = j * n + y * w;
+                let (ck, nk) = self.below_k[o..o + 2 * w].split_at_mut(w);
+                let (cg, ng) = self.below_g[o..o + 2 * w].split_at_mut(w);
+                propagate(dx, pk, pv, pg, nk, ng, ck, cg);
             }
         }
         // Top-down: the candidates from above (predecessor x - DX_ABOVE[j] in the row above),
