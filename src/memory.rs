@@ -52,8 +52,6 @@ pub enum RayEnd {
 /// One mask column's floor boundary.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Ray {
-    /// Image column (px).
-    pub u: f32,
     /// Image row of the floor's end: rows below it (greater `v`) were seen as floor.
     pub end_v: f32,
     /// Robot-frame floor point where the floor ends (m, x forward, y left); for `Open`, the
@@ -199,7 +197,6 @@ impl BoundaryFinder {
                 y *= k;
             }
             *ray = Ray {
-                u: u as f32 + 0.5,
                 end_v: match kind {
                     RayEnd::Hidden => h as f32,
                     _ => foot_v as f32,

@@ -27,6 +27,17 @@ fn root() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
 }
 
+/// Runs `navcam eval --pipeline PIPELINE --data DATA --model MODEL`.
+fn eval(pipeline: &str, data: PathBuf, model: PathBuf) -> std::process::Output {
+    common::navcam()
+        .args(["eval", "--pipeline", pipeline, "--data"])
+        .arg(data)
+        .arg("--model")
+        .arg(model)
+        .output()
+        .unwrap()
+}
+
 fn model(kind: PipelineKind) -> PathBuf {
     root().join(kind.default_cnn_model().unwrap())
 }
@@ -79,13 +90,7 @@ fn committed_models_run_on_int8_kernels_and_give_probabilities() {
 #[test]
 fn eval_runs_every_cnn_pipeline_and_ends_with_a_consistent_json_line() {
     for kind in CNN_PIPELINES {
-        let run = common::navcam()
-            .args(["eval", "--pipeline", kind.name(), "--data"])
-            .arg(data("cnn"))
-            .arg("--model")
-            .arg(model(kind))
-            .output()
-            .unwrap();
+        let run = eval(kind.name(), data("cnn"), model(kind));
         let stderr = String::from_utf8_lossy(&run.stderr);
         assert!(run.status.success(), "{kind}: {stderr}");
         let stdout = String::from_utf8(run.stdout).unwrap();
@@ -203,13 +208,7 @@ fn wrong_models_are_refused_with_what_was_wrong() {
 
 #[test]
 fn eval_reports_bad_models_and_missing_right_images() {
-    let run = common::navcam()
-        .args(["eval", "--pipeline", "branched", "--data"])
-        .arg(data("cnn"))
-        .arg("--model")
-        .arg(data("models/corrupt.onnx"))
-        .output()
-        .unwrap();
+    let run = eval("branched", data("cnn"), data("models/corrupt.onnx"));
     assert!(!run.status.success());
     let err = String::from_utf8_lossy(&run.stderr);
     assert!(
@@ -217,13 +216,7 @@ fn eval_reports_bad_models_and_missing_right_images() {
         "{err}"
     );
     // tests/data/segment has left images only: the disparity pipelines need the right one.
-    let run = common::navcam()
-        .args(["eval", "--pipeline", "disp-jet", "--data"])
-        .arg(data("segment"))
-        .arg("--model")
-        .arg(model(PipelineKind::DispJet))
-        .output()
-        .unwrap();
+    let run = eval("disp-jet", data("segment"), model(PipelineKind::DispJet));
     assert!(!run.status.success());
     let err = String::from_utf8_lossy(&run.stderr);
     assert!(
@@ -231,13 +224,7 @@ fn eval_reports_bad_models_and_missing_right_images() {
         "{err}"
     );
     // ... which the RGB pipeline does not.
-    let run = common::navcam()
-        .args(["eval", "--pipeline", "rgb", "--data"])
-        .arg(data("segment"))
-        .arg("--model")
-        .arg(model(PipelineKind::Rgb))
-        .output()
-        .unwrap();
+    let run = eval("rgb", data("segment"), model(PipelineKind::Rgb));
     assert!(
         run.status.success(),
         "{}",
