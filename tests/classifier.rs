@@ -163,10 +163,12 @@ fn int8_model_runs_on_int8_kernels_and_float_does_not() {
         i == 0 && f >= 6,
         "float model: {i} int8 and {f} float products"
     );
-    // The shipped model: its four convolutions and two products on int8 kernels too.
+    // The shipped model: its first convolution stays float (models/train/requantise.py: on a
+    // binary mask the int8 form costs more than it saves), the other three convolutions and
+    // both fully connected layers run on int8 kernels.
     let (i, f) = count(&product_int8);
     assert!(
-        i >= 6 && f == 0,
+        i >= 5 && f == 1,
         "product int8 model: {i} int8 and {f} float products:\n{:#?}",
         product_int8.ops()
     );

@@ -155,7 +155,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--float-first-conv",
         action="store_true",
-        help="keep the first conv + pool in float: skips requantising its 98x98x32 output (faster in tract on x86)",
+        help="keep the first conv (+ its pool, where the arch has one) in float: skips im2col, zero-point sums and requantisation of its large output (faster in tract on x86)",
+    )
+    ap.add_argument(
+        "--per-tensor",
+        action="store_true",
+        help="one weight scale per tensor instead of per channel: fewer requantisation passes in tract (the product model's; see requantise.py)",
     )
     ap.add_argument("--threads", type=int, default=2)
     args = ap.parse_args(argv)
@@ -271,7 +276,7 @@ def main(argv: list[str] | None = None) -> int:
     calib = x_tr[np_gen.choice(len(x_tr), size=min(args.calibration, len(x_tr)), replace=False)]
     first_block = ("/features/features.0/Conv", "/features/features.1/MaxPool") if ARCHS[args.arch][0] else ("/features/features.0/Conv",)
     exclude = first_block if args.float_first_conv else ()
-    export.quantise(float_out, args.out, calib, reduce_range=args.reduce_range, exclude=exclude)
+    export.quantise(float_out, args.out, calib, per_channel=not args.per_tensor, reduce_range=args.reduce_range, exclude=exclude)
     for path in (float_out, args.out):
         export.set_metadata(path, {"navcam.fit": args.fit})
     p_float = export.run_onnxruntime(float_out, x_va)
