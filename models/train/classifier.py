@@ -25,9 +25,8 @@ from pathlib import Path
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
-from . import augment, datasets, export
+from . import augment, datasets, export, loop
 from .net import ARCHS, NUM_CLASSES, PanoNavi, macs, params
 from .preprocess import FITS, INPUT_SIDE, load_input_u8
 
@@ -89,25 +88,6 @@ def predict(model: PanoNavi, x_u8: np.ndarray, batch: int = 512) -> tuple[np.nda
         probs.append(torch.softmax(model.logits(xb), 1))
     p = torch.cat(probs).numpy() if probs else np.zeros((0, NUM_CLASSES), np.float32)
     return p.argmax(1), 0.0, p
-
-
-def sampler_indices(y: np.ndarray, mode: str, gen: np.random.Generator) -> np.ndarray:
-    """One epoch's sample order: class-balanced draws (`sampler`), the smallest class's count of
-    each class (`undersample`, the thesis's way), or every sample once (`none`)."""
-    n = len(y)
-    present = [c for c in range(NUM_CLASSES) if (y == c).any()]
-    if mode == "none":
-        return gen.permutation(n)
-    if mode == "undersample":
-        k = min(int((y == c).sum()) for c in present)
-        idx = np.concatenate([gen.choice(np.flatnonzero(y == c), k, replace=False) for c in present])
-        return gen.permutation(idx)
-    if mode == "sampler":
-        w = np.zeros(n)
-        for c in present:
-            w[y == c] = 1.0 / (y == c).sum()
-        return gen.choice(n, size=n, replace=True, p=w / w.sum())
-    raise ValueError(f"unknown balance mode {mode!r}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -215,61 +195,20 @@ def main(argv: list[str] | None = None) -> int:
 
     model = PanoNavi(dropout=args.dropout, softmax=False, channels=args.channels, arch=args.arch)
     print(f"architecture {args.arch}, {args.channels} channels: {macs(model):,} multiply-adds, {params(model):,} parameters", flush=True)
-    opt = torch.optim.Adagrad(model.parameters(), lr=args.lr)
     gen = torch.Generator().manual_seed(args.seed)
     np_gen = np.random.default_rng(args.seed)
     xt = torch.from_numpy(x_tr)
-    yt = torch.from_numpy(y_tr)
     xv = torch.from_numpy(x_va).float().div_(255.0)[:, None]
-    yv = torch.from_numpy(y_va)
-    best = (float("inf"), -1, None)
-    history = []
-    t_train = time.time()
-    stopped = "epochs"
-    for epoch in range(args.epochs):
-        model.train()
-        order = torch.from_numpy(sampler_indices(y_tr, args.balance, np_gen))
-        tot_loss, tot_ok, seen = 0.0, 0, 0
-        te = time.time()
-        for i in range(0, len(order), args.batch):
-            idx = order[i : i + args.batch]
-            xb = xt[idx].float().div_(255.0)[:, None]
-            xb, yb = augment.augment(xb, yt[idx], cfg, gen)
-            logits = model.logits(xb)
-            loss = F.cross_entropy(logits, yb)
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-            tot_loss += float(loss.detach()) * len(idx)
-            tot_ok += int((logits.argmax(1) == yb).sum())
-            seen += len(idx)
-        model.eval()
-        with torch.no_grad():
-            vl = torch.cat([model.logits(xv[j : j + 512]) for j in range(0, len(xv), 512)])
-            val_loss = float(F.cross_entropy(vl, yv))
-            val_acc = float((vl.argmax(1) == yv).float().mean())
-        history.append({"epoch": epoch + 1, "loss": tot_loss / seen, "acc": tot_ok / seen, "val_loss": val_loss, "val_acc": val_acc})
-        print(
-            f"epoch {epoch + 1:3d}  loss {tot_loss / seen:.4f} acc {tot_ok / seen:.4f}  "
-            f"val_loss {val_loss:.4f} val_acc {val_acc:.4f}  ({time.time() - te:.0f} s)",
-            flush=True,
-        )
-        if val_loss < best[0]:
-            best = (val_loss, epoch + 1, {k: v.clone() for k, v in model.state_dict().items()})
-        elif epoch + 1 - best[1] >= args.patience:
-            print(f"early stop: no better validation loss since epoch {best[1]}", flush=True)
-            stopped = "early stopping"
-            break
-        spent = time.time() - t_train
-        if args.max_minutes and spent + spent / (epoch + 1) > args.max_minutes * 60:
-            print(f"time budget: stopping after epoch {epoch + 1} ({spent / 60:.1f} min)", flush=True)
-            stopped = "time budget"
-            break
-    model.load_state_dict(best[2])
-    model.eval()
+
+    def make_batch(idx, yb):
+        return augment.augment(xt[idx].float().div_(255.0)[:, None], yb, cfg, gen)
+
+    best_epoch, stopped, history = loop.fit(
+        model, model.logits, y_tr, lambda j: xv[j : j + 512], y_va, args, np_gen, make_batch, val_step=512
+    )
     pred, _, _ = predict(model, x_va)
     torch_metrics = metrics(pred, y_va)
-    print(f"best epoch {best[1]}: validation {json.dumps(torch_metrics)}", flush=True)
+    print(f"best epoch {best_epoch}: validation {json.dumps(torch_metrics)}", flush=True)
 
     model.softmax = True
     export.export_float(model, float_out)
@@ -295,7 +234,7 @@ def main(argv: list[str] | None = None) -> int:
         "args": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items() if k not in ("data", "val")},
         "architecture": {"arch": args.arch, "channels": args.channels, "fit": args.fit, "macs": macs(model), "params": params(model)},
         "augmentation": dataclasses.asdict(cfg),
-        "best_epoch": best[1],
+        "best_epoch": best_epoch,
         "stopped_by": stopped,
         "history": history,
         "val_torch": torch_metrics,

@@ -48,7 +48,8 @@ from PIL import Image
 from torch import nn
 
 from . import augment, datasets, export
-from .classifier import metrics, sampler_indices, split
+from . import loop
+from .classifier import metrics, split
 from .effnet_lite import MEAN, STD, EfficientNetLite0, load_pretrained
 from .net import NUM_CLASSES, Dense, PanoNavi, feature_side, macs, params
 
@@ -159,63 +160,6 @@ def run_onnxruntime(path: Path, x_u8: np.ndarray) -> np.ndarray:
     for i, x in enumerate(x_u8):
         out[i] = sess.run(None, {INPUT_NAME: (x.astype(np.float32) / 255.0)[None]})[0][0]
     return out
-
-
-def fit(model, forward, x_tr, y_tr, x_va, y_va, args, cfg, gen, np_gen, make_batch) -> tuple[int, str, list]:
-    """The classifier.py loop: balanced sampling, Adagrad, early stopping; `make_batch(idx,
-    train)` gives the (augmented) batch of inputs, `forward` maps it to logits. Keeps the best
-    epoch's weights in `model`."""
-    params_ = [p for p in model.parameters() if p.requires_grad]
-    opt = torch.optim.Adagrad(params_, lr=args.lr)
-    best = (float("inf"), -1, None)
-    history = []
-    t_train = time.time()
-    stopped = "epochs"
-    yt = torch.from_numpy(y_tr)
-    yv = torch.from_numpy(y_va)
-    for epoch in range(args.epochs):
-        model.train()
-        if isinstance(model, Transfer):
-            model.backbone.eval()
-        order = torch.from_numpy(sampler_indices(y_tr, args.balance, np_gen))
-        tot_loss, tot_ok, seen = 0.0, 0, 0
-        te = time.time()
-        for i in range(0, len(order), args.batch):
-            idx = order[i : i + args.batch]
-            xb, yb = make_batch(idx, yt[idx])
-            logits = forward(xb)
-            loss = F.cross_entropy(logits, yb)
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-            tot_loss += float(loss.detach()) * len(idx)
-            tot_ok += int((logits.argmax(1) == yb).sum())
-            seen += len(idx)
-        model.eval()
-        with torch.no_grad():
-            vl = torch.cat([forward(x_va(j)) for j in range(0, len(y_va), 256)])
-            val_loss = float(F.cross_entropy(vl, yv))
-            val_acc = float((vl.argmax(1) == yv).float().mean())
-        history.append({"epoch": epoch + 1, "loss": tot_loss / seen, "acc": tot_ok / seen, "val_loss": val_loss, "val_acc": val_acc})
-        print(
-            f"epoch {epoch + 1:3d}  loss {tot_loss / seen:.4f} acc {tot_ok / seen:.4f}  "
-            f"val_loss {val_loss:.4f} val_acc {val_acc:.4f}  ({time.time() - te:.0f} s)",
-            flush=True,
-        )
-        if val_loss < best[0]:
-            best = (val_loss, epoch + 1, {k: v.clone() for k, v in model.state_dict().items()})
-        elif epoch + 1 - best[1] >= args.patience:
-            print(f"early stop: no better validation loss since epoch {best[1]}", flush=True)
-            stopped = "early stopping"
-            break
-        spent = time.time() - t_train
-        if args.max_minutes and spent + spent / (epoch + 1) > args.max_minutes * 60:
-            print(f"time budget: stopping after epoch {epoch + 1} ({spent / 60:.1f} min)", flush=True)
-            stopped = "time budget"
-            break
-    model.load_state_dict(best[2])
-    model.eval()
-    return best[1], stopped, history
 
 
 def quantise(args, float_out: Path, x_tr: np.ndarray, kind: str) -> None:
@@ -340,7 +284,9 @@ def main(argv: list[str] | None = None) -> int:
     n_trainable = sum(p.numel() for p in model.parameters() if p.requires_grad)
     print(f"{args.model}: {n_params:,} parameters ({n_trainable:,} trained)", flush=True)
 
-    best_epoch, stopped, history = fit(model, forward, x_tr, y_tr, val_batch, y_va, args, cfg, gen, np_gen, make_batch)
+    # The transfer model's frozen backbone stays in eval mode (its BatchNorm statistics).
+    train_mode = (lambda: (model.train(), model.backbone.eval())) if args.model == "transfer" else None
+    best_epoch, stopped, history = loop.fit(model, forward, y_tr, val_batch, y_va, args, np_gen, make_batch, train_mode=train_mode)
     with torch.no_grad():
         pv = torch.cat([forward(val_batch(j)) for j in range(0, len(y_va), 256)]).argmax(1).numpy()
     torch_metrics = metrics(pv, y_va)
