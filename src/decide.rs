@@ -66,10 +66,13 @@ pub struct DecideConfig {
     /// in the new direction: the floor at the robot's feet along a new heading is outside the
     /// camera's view before the turn (default 20; 0 = always turn and step together).
     pub look_after_turn_deg: u8,
-    /// Remember where the floor mask showed obstacles, by dead reckoning, so that they still
-    /// stop the robot once they are in the blind zone at its feet or beside it (default true;
-    /// needs the rig: [`Decider::with_rig`]).
+    /// Remember where the floor mask and stereo showed obstacles, by dead reckoning, so that
+    /// they still stop the robot once they are in the blind zone at its feet or beside it
+    /// (default true; needs the rig: [`Decider::with_rig`]).
     pub memory: bool,
+    /// With `memory`: obstacles that stereo saw nearer than this are remembered too, metres
+    /// (0 = only the floor mask's; [`ObstacleMemory::observe_stereo`]).
+    pub memory_stereo_m: f32,
 }
 
 impl Default for DecideConfig {
@@ -88,6 +91,7 @@ impl Default for DecideConfig {
             escape_turns: 3,
             look_after_turn_deg: 20,
             memory: true,
+            memory_stereo_m: 1.2,
         }
     }
 }
@@ -113,6 +117,12 @@ impl DecideConfig {
             return Err(format!(
                 "decide.stop_distance_m = {} must be within 0..=2",
                 self.stop_distance_m
+            ));
+        }
+        if !(self.memory_stereo_m >= 0.0 && self.memory_stereo_m <= FREE_CAP_M as f32) {
+            return Err(format!(
+                "decide.memory_stereo_m = {} must be within 0..=2",
+                self.memory_stereo_m
             ));
         }
         if !(self.clearance_m >= 0.0 && self.clearance_m <= FREE_CAP_M as f32) {
@@ -355,7 +365,8 @@ pub struct Decider {
     /// The direction of the turns in place since the last step: further turns in place keep
     /// it, so the robot does not rock left and right on the spot.
     turning: Option<i8>,
-    /// Obstacles seen in the floor mask, in the odometry frame (`cfg.memory` with a rig).
+    /// Obstacles seen in the floor mask and by stereo, in the odometry frame (`cfg.memory` with
+    /// a rig).
     memory: Option<ObstacleMemory>,
 }
 
@@ -387,10 +398,13 @@ impl Decider {
     /// Gives the decider the camera geometry, which the obstacle memory needs to tell which
     /// remembered points a frame shows (no memory when `cfg.memory` is off).
     pub fn with_rig(mut self, rig: &Rig) -> Decider {
-        self.memory = self
-            .cfg
-            .memory
-            .then(|| ObstacleMemory::new(rig, MemoryParams::default()));
+        self.memory = self.cfg.memory.then(|| {
+            let params = MemoryParams {
+                stereo_range_m: self.cfg.memory_stereo_m,
+                ..MemoryParams::default()
+            };
+            ObstacleMemory::new(rig, params)
+        });
         self
     }
 
@@ -474,6 +488,9 @@ impl Decider {
             Some(mem) => {
                 if let Some(b) = &p.boundary {
                     mem.observe(self.odo, b);
+                    if let Some(st) = &p.stereo {
+                        mem.observe_stereo(self.odo, &st.free);
+                    }
                 }
                 merged = with_memory(p, mem.free_space(self.odo));
                 &merged
@@ -906,6 +923,54 @@ mod tests {
         assert!(!dec.memory().unwrap().points().is_empty());
         dec.restart();
         assert!(dec.memory().unwrap().points().is_empty());
+    }
+
+    #[test]
+    fn an_obstacle_stereo_saw_is_remembered_after_the_turn_away_from_it() {
+        use crate::memory::{BoundaryFinder, test_mask};
+        let rig = Rig::default();
+        let finder = BoundaryFinder::new(&rig, MemoryParams::default());
+        // The floor mask shows floor everywhere (a table top over visible floor): only stereo
+        // sees the obstacle, 0.45 m ahead across the middle corridors.
+        let open = finder.find(&test_mask(&rig, |_, _| false));
+        let first = Perception {
+            probs: probs(0.05, 0.9, 0.03, 0.02),
+            stereo: stereo([2.0, 2.0, 0.45, 0.45, 0.45, 2.0, 2.0]),
+            boundary: open,
+        };
+        // After the turn (20 or 30 deg) it is at the edge of the view or beyond it, and stereo
+        // sees nothing.
+        let after = Perception {
+            stereo: stereo([2.0; 7]),
+            ..first
+        };
+        for with_memory in [true, false] {
+            let mut dec = decider();
+            if with_memory {
+                dec = dec.with_rig(&rig);
+            }
+            let d = dec.decide(&first);
+            let Action::Stop {
+                then_turn_deg: Some(t),
+            } = d.action
+            else {
+                panic!("stops for the obstacle: {d:?}")
+            };
+            assert!(t.abs() >= 20, "{d:?}");
+            dec.note_move_done(MoveCmd::new(t as i32, 0).unwrap(), 0.0);
+            let d = dec.decide(&after);
+            let ahead = match d.action {
+                Action::Move(m) if m.turn_deg == 0 => m.forward_mm,
+                _ => 0,
+            };
+            if with_memory {
+                // The obstacle's near edge is now 0.39-0.42 m ahead, 0.15-0.23 m to the side:
+                // inside the path of Pepper's 0.48 m footprint.
+                assert!(ahead < 100, "walks into its side: {d:?}");
+            } else {
+                assert_eq!(ahead, 400, "forgets it without memory: {d:?}");
+            }
+        }
     }
 
     #[test]

@@ -19,6 +19,17 @@
 //!   ([`crate::nav`]): how far a [`CORRIDOR_WIDTH_M`]-wide corridor centred on the robot extends
 //!   before it meets a remembered point; it covers the blind zone and the sides the camera cannot
 //!   see.
+//! - Obstacles that **stereo** saw nearer than `stereo_range_m` (1.2 m) are stored too, one point
+//!   per heading on the corridor's centre line ([`ObstacleMemory::observe_stereo`]): a table top
+//!   or anything else over visible floor leaves no foot in the mask. Such a point is cleared
+//!   like the others while the floor under it is in view, and stereo stores it again as long as
+//!   it sees the obstacle; what it is for is the moment after a turn away, when the obstacle is
+//!   beside the robot and out of view. `navcam sim drive --policy agent --worlds 50`, seeds
+//!   1000 / 7000 / 31337, total distance and collisions: without stereo points 2538 m, 6; with
+//!   them up to 0.7 m (two seeds) 1613 m, 4 (without, same two: 1659 m, 5); up to 1.2 m (the
+//!   default) 1933 m, 2. The robot walks less (it turns away more often) and collides a third
+//!   as often. The collision that motivated it (seed 7000, world 24) was a straight step after
+//!   a 30 deg turn away from an obstacle stereo had stopped for, 0.44 m ahead.
 //!
 //! Hidden feet are stored `hidden_margin_m` (0.45 m) nearer than the nearest floor the camera
 //! sees (0.83 m on the default rig), since the obstacle may stand anywhere in front of it: at
@@ -100,6 +111,8 @@ pub struct MemoryParams {
     pub hidden_margin_m: f32,
     /// A new point this close to a remembered one is not stored again (m).
     pub merge_m: f32,
+    /// Stereo-seen obstacles nearer than this are remembered too (m; 0 = none).
+    pub stereo_range_m: f32,
 }
 
 impl Default for MemoryParams {
@@ -110,6 +123,7 @@ impl Default for MemoryParams {
             radius_m: 3.0,
             hidden_margin_m: 0.45,
             merge_m: 0.04,
+            stereo_range_m: 1.2,
         }
     }
 }
@@ -261,35 +275,56 @@ impl ObstacleMemory {
             // Seen as floor: below (nearer than) where this column's floor ends.
             (v as f32) < b.rays[i].end_v + 1.0
         });
-        let (c, s) = (pose.2.cos(), pose.2.sin());
         for r in b.rays.iter().filter(|r| r.end != RayEnd::Open) {
-            let p = (pose.0 + c * r.x - s * r.y, pose.1 + s * r.x + c * r.y);
-            let m2 = self.params.merge_m * self.params.merge_m;
-            if self
+            self.remember(pose, r.x, r.y);
+        }
+    }
+
+    /// Stores the obstacles that stereo saw in the same frame as the last
+    /// [`ObstacleMemory::observe`], from `pose`: for each heading whose seen-obstacle free
+    /// distance `free` is below `stereo_range_m`, a point on the corridor's centre line at that
+    /// distance. Stereo sees what the floor mask cannot (a table top over visible floor, whose
+    /// points the mask clears again while it is in view: stereo then stores them anew); once
+    /// the obstacle is out of view, the point is what keeps the robot from turning 30 degrees
+    /// and walking into its side.
+    pub fn observe_stereo(&mut self, pose: Pose, free: &FreeSpace) {
+        for (&f, &deg) in free.iter().zip(HEADINGS_DEG.iter()) {
+            if f < self.params.stereo_range_m {
+                let (s, c) = (deg as f32).to_radians().sin_cos();
+                self.remember(pose, f * c, f * s);
+            }
+        }
+    }
+
+    /// Stores the robot-frame point `(x, y)` seen from `pose`, unless a remembered point is
+    /// within `merge_m`; when full, the point farthest from the robot makes room.
+    fn remember(&mut self, pose: Pose, x: f32, y: f32) {
+        let (c, s) = (pose.2.cos(), pose.2.sin());
+        let p = (pose.0 + c * x - s * y, pose.1 + s * x + c * y);
+        let m2 = self.params.merge_m * self.params.merge_m;
+        if self
+            .points
+            .iter()
+            .any(|q| (q.0 - p.0).powi(2) + (q.1 - p.1).powi(2) <= m2)
+        {
+            return;
+        }
+        if self.points.is_full() {
+            let far = self
                 .points
                 .iter()
-                .any(|q| (q.0 - p.0).powi(2) + (q.1 - p.1).powi(2) <= m2)
-            {
-                continue;
+                .enumerate()
+                .map(|(k, &q)| {
+                    let (x, y) = to_robot(pose, q);
+                    (k, x * x + y * y)
+                })
+                .max_by(|a, b| a.1.total_cmp(&b.1))
+                .map(|(k, _)| k);
+            if let Some(k) = far {
+                self.points.swap_remove(k);
             }
-            if self.points.is_full() {
-                // Make room by forgetting the point farthest from the robot.
-                let far = self
-                    .points
-                    .iter()
-                    .enumerate()
-                    .map(|(k, &q)| {
-                        let (x, y) = to_robot(pose, q);
-                        (k, x * x + y * y)
-                    })
-                    .max_by(|a, b| a.1.total_cmp(&b.1))
-                    .map(|(k, _)| k);
-                if let Some(k) = far {
-                    self.points.swap_remove(k);
-                }
-            }
-            let _ = self.points.push(p);
         }
+        let _ = self.points.push(p);
     }
 
     /// Free distance per heading from `pose` up to a remembered point (see the module doc).
