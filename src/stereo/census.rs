@@ -2,10 +2,12 @@
 //! are darker than it. Matching costs are then Hamming distances, which are robust to gain,
 //! offset and vignetting differences between the two webcams (their auto-exposure differs).
 //!
-//! Windows up to 64 bits (e.g. 9x7 = 62 bits, 7x7, 5x5) are stored as one `u64` per pixel.
-//! Borders replicate the edge pixels. The comparisons run in `u8` lanes into eight byte planes
-//! per row (written so the compiler vectorises them over `x`; on x86_64 with AVX2 a copy
-//! compiled for AVX2 runs), which are then interleaved into the `u64`s.
+//! Windows up to 64 bits (e.g. 9x7 = 62 bits, 7x7, 5x5, or the 9x7 checkerboard of 32 bits
+//! the matcher uses) are stored as byte planes: per row, plane `g` holds bits `8g..8g + 8` of
+//! every pixel, so that the matcher's Hamming distances are byte-wise XOR and bit counts over
+//! contiguous runs of pixels. Borders replicate the edge pixels. The comparisons run in `u8`
+//! lanes (written so the compiler vectorises them over `x`; on x86_64 with AVX2 a copy
+//! compiled for AVX2 runs).
 
 use crate::image::Gray;
 
@@ -14,6 +16,10 @@ use crate::image::Gray;
 pub struct CensusWindow {
     pub width: usize,
     pub height: usize,
+    /// Checkerboard sampling: only the neighbours at an odd city-block distance from the
+    /// centre (`|dx| + |dy|` odd, the four nearest included), about half the bits for the
+    /// same support.
+    pub sparse: bool,
 }
 
 impl CensusWindow {
@@ -21,14 +27,37 @@ impl CensusWindow {
     pub const W9X7: CensusWindow = CensusWindow {
         width: 9,
         height: 7,
+        sparse: false,
     };
 
-    /// Number of bits per pixel (the window minus its centre).
-    pub fn bits(&self) -> usize {
-        self.width * self.height - 1
+    /// The 9x7 window sampled as a checkerboard (32 bits).
+    pub const W9X7_SPARSE: CensusWindow = CensusWindow {
+        width: 9,
+        height: 7,
+        sparse: true,
+    };
+
+    /// Whether the neighbour at column `i`, row `j` of the window is compared (the centre is
+    /// not).
+    pub fn uses(&self, i: usize, j: usize) -> bool {
+        let (rx, ry) = (self.width / 2, self.height / 2);
+        let dist = i.abs_diff(rx) + j.abs_diff(ry);
+        dist > 0 && (!self.sparse || dist % 2 == 1)
     }
 
-    /// Whether the window fits the `u64` representation.
+    /// Number of bits per pixel (the neighbours compared).
+    pub fn bits(&self) -> usize {
+        (0..self.height)
+            .map(|j| (0..self.width).filter(|&i| self.uses(i, j)).count())
+            .sum()
+    }
+
+    /// Byte planes per row (`bits / 8` rounded up).
+    pub fn planes(&self) -> usize {
+        self.bits().div_ceil(8)
+    }
+
+    /// Whether the window fits the representation (at most 64 bits, 8 planes).
     pub fn is_valid(&self) -> bool {
         self.width % 2 == 1 && self.height % 2 == 1 && self.bits() >= 1 && self.bits() <= 64
     }
@@ -56,25 +85,45 @@ impl Census {
         }
     }
 
-    /// Census of rows `rows` of `img` into `out` (`out[(y - rows.start) * width + x]`).
-    pub fn transform(&mut self, img: &Gray, rows: std::ops::Range<usize>, out: &mut [u64]) {
+    /// Census of rows `rows` of `img` into `out` as byte planes: bits `8g..8g + 8` of pixel
+    /// `x` of row `y` at `out[((y - rows.start) * planes + g) * width + x]`, or at `width - 1 - x`
+    /// when `reverse` (rows mirrored, as the matcher wants the right view).
+    pub fn transform(
+        &mut self,
+        img: &Gray,
+        rows: std::ops::Range<usize>,
+        out: &mut [u8],
+        reverse: bool,
+    ) {
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: AVX2 is present.
-            unsafe { self.transform_avx2(img, rows, out) };
+            unsafe { self.transform_avx2(img, rows, out, reverse) };
             return;
         }
-        self.transform_generic(img, rows, out);
+        self.transform_generic(img, rows, out, reverse);
     }
 
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    unsafe fn transform_avx2(&mut self, img: &Gray, rows: std::ops::Range<usize>, out: &mut [u64]) {
-        self.transform_generic(img, rows, out);
+    unsafe fn transform_avx2(
+        &mut self,
+        img: &Gray,
+        rows: std::ops::Range<usize>,
+        out: &mut [u8],
+        reverse: bool,
+    ) {
+        self.transform_generic(img, rows, out, reverse);
     }
 
     #[inline(always)]
-    fn transform_generic(&mut self, img: &Gray, rows: std::ops::Range<usize>, out: &mut [u64]) {
+    fn transform_generic(
+        &mut self,
+        img: &Gray,
+        rows: std::ops::Range<usize>,
+        out: &mut [u8],
+        reverse: bool,
+    ) {
         let (w, h) = img.size();
         assert_eq!(w, self.width);
         let rx = self.window.width / 2;
@@ -100,7 +149,7 @@ impl Census {
             let mut bit = 0usize;
             for j in 0..self.window.height {
                 for i in 0..self.window.width {
-                    if i == rx && j == ry {
+                    if !self.window.uses(i, j) {
                         continue;
                     }
                     let nb = &padded[j * pw + i..j * pw + i + w];
@@ -112,12 +161,16 @@ impl Census {
                     bit += 1;
                 }
             }
-            let o = &mut out[(y - start) * w..(y - start + 1) * w];
-            let pl = |g: usize| &planes[g * w..(g + 1) * w];
-            let (p0, p1, p2, p3, p4, p5, p6, p7) =
-                (pl(0), pl(1), pl(2), pl(3), pl(4), pl(5), pl(6), pl(7));
-            for x in 0..w {
-                o[x] = u64::from_le_bytes([p0[x], p1[x], p2[x], p3[x], p4[x], p5[x], p6[x], p7[x]]);
+            let np = self.window.planes();
+            let o = &mut out[(y - start) * np * w..(y - start + 1) * np * w];
+            if reverse {
+                for (og, pg) in o.chunks_exact_mut(w).zip(planes.chunks_exact(w)) {
+                    for (a, &b) in og.iter_mut().zip(pg.iter().rev()) {
+                        *a = b;
+                    }
+                }
+            } else {
+                o.copy_from_slice(&planes[..np * w]);
             }
         }
     }
@@ -136,21 +189,40 @@ mod tests {
             CensusWindow {
                 width: 3,
                 height: 3,
+                sparse: false,
             },
             4,
         );
-        let mut out = vec![0u64; 12];
-        c.transform(&img, 0..3, &mut out);
+        // One plane per row (8 bits).
+        let mut out = vec![0u8; 12];
+        c.transform(&img, 0..3, &mut out, false);
         // Bit k is neighbour k in row-major window order without the centre. For (1,1):
         // neighbours (0,0) (1,0) (2,0) (0,1) (2,1) (0,2) (1,2) (2,2) -> 1 0 0 1 0 1 0 0.
         assert_eq!(out[4 + 1], 0b0010_1001);
         // At the left border the replicated column equals the centre: not darker.
         assert_eq!(out[4], 0);
+        let mut rev = vec![0u8; 12];
+        c.transform(&img, 0..3, &mut rev, true);
+        assert!((0..3).all(|y| (0..4).all(|x| rev[y * 4 + 3 - x] == out[y * 4 + x])));
+        // The checkerboard keeps the four nearest neighbours: (1,0) (0,1) (2,1) (1,2).
+        let sparse = CensusWindow {
+            width: 3,
+            height: 3,
+            sparse: true,
+        };
+        assert_eq!(sparse.bits(), 4);
+        let mut c = Census::new(sparse, 4);
+        c.transform(&img, 0..3, &mut out, false);
+        assert_eq!(out[4 + 1], 0b0010);
+        assert_eq!(CensusWindow::W9X7_SPARSE.bits(), 32);
+        assert_eq!(CensusWindow::W9X7_SPARSE.planes(), 4);
+        assert_eq!(CensusWindow::W9X7.planes(), 8);
         assert!(CensusWindow::W9X7.is_valid() && CensusWindow::W9X7.bits() == 62);
         assert!(
             !CensusWindow {
                 width: 9,
-                height: 9
+                height: 9,
+                sparse: false,
             }
             .is_valid()
         );

@@ -15,8 +15,15 @@
 //! inner loop is a run of vector operations ([`super::simd`]). Costs and path costs are `u8`
 //! (32 lanes per AVX2 register): a path cost never exceeds `max cost + P2`, which the parameters
 //! keep below 256, and saturating arithmetic then gives exactly the unbounded result. The sums
-//! `S` are `u16`. The right census row is stored reversed so that `census_r[x - d]` for
-//! consecutive `d` is a contiguous load.
+//! `S` are `u16`. Census strings are byte planes ([`super::census`]); the right view's rows are
+//! stored mirrored so that `census_r[x - d]` for consecutive `d` is a contiguous load, and a
+//! cost vector is the sum over planes of byte-wise XOR bit counts.
+//!
+//! The default census is the 9x7 window sampled as a checkerboard (32 bits, 4 planes): half
+//! the cost of the dense 62-bit window for the same support. On the Middlebury motorcycle pair
+//! (64 disparities, 5 paths, P1 7, P2 80) it scores bad-2.0 9.7 % against the dense window's
+//! 8.6 %, and on the simulator sessions (`cargo bench --bench stereo_sim`) it gives the better
+//! free space (median error 0.57 m against 0.75 m).
 //!
 //! Threads: rows are split into bands processed in parallel (a rayon pool made once). A band also
 //! runs `BAND_MARGIN` rows above (and, for 8 paths, below) its own, so the vertical paths enter it
@@ -74,7 +81,7 @@ impl Default for SgmParams {
     fn default() -> Self {
         SgmParams {
             num_disp: 64,
-            census: CensusWindow::W9X7,
+            census: CensusWindow::W9X7_SPARSE,
             p1: 7,
             p2: 80,
             paths: Paths::Five,
@@ -117,7 +124,8 @@ struct Band {
     cost: Vec<u8>,
     sum: Vec<u16>,
     volume: Vec<u16>,
-    rr: Vec<u64>,
+    /// The right view's census planes of the current row, each padded by `d` zeros.
+    rr: Vec<u8>,
     /// Path costs of the previous and current row for the three vertical directions.
     prev: [Vec<u8>; 3],
     cur: [Vec<u8>; 3],
@@ -140,8 +148,9 @@ pub struct SgmMatcher {
     d: usize,
     backend: Backend,
     census: Vec<Census>,
-    census_l: Vec<u64>,
-    census_r: Vec<u64>,
+    /// Census byte planes of both views (the right one mirrored), `planes` per row.
+    census_l: Vec<u8>,
+    census_r: Vec<u8>,
     bands: Vec<Band>,
     kind: Vec<u8>,
     /// Worker threads, made once (`threads > 1`).
@@ -229,7 +238,7 @@ impl SgmMatcher {
                 } else {
                     Vec::new()
                 },
-                rr: vec![0; width + d + 16],
+                rr: vec![0; params.census.planes() * (width + d)],
                 prev: [path_vec(), path_vec(), path_vec()],
                 cur: [path_vec(), path_vec(), path_vec()],
                 minprev: [vec![0; width + 2], vec![0; width + 2], vec![0; width + 2]],
@@ -251,8 +260,8 @@ impl SgmMatcher {
             height,
             d,
             backend,
-            census_l: vec![0; width * height],
-            census_r: vec![0; width * height],
+            census_l: vec![0; params.census.planes() * width * height],
+            census_r: vec![0; params.census.planes() * width * height],
             bands,
             kind: vec![0; width * height],
             pool: if threads > 1 {
@@ -313,9 +322,10 @@ impl SgmMatcher {
         // Census of both images, in parallel row chunks.
         {
             let chunk_rows = h.div_ceil(threads);
+            let np = self.params.census.planes();
             let census = &mut self.census;
-            let cl = self.census_l.chunks_mut(chunk_rows * w);
-            let cr = self.census_r.chunks_mut(chunk_rows * w);
+            let cl = self.census_l.chunks_mut(chunk_rows * np * w);
+            let cr = self.census_r.chunks_mut(chunk_rows * np * w);
             let jobs = census
                 .iter_mut()
                 .zip(cl)
@@ -325,8 +335,8 @@ impl SgmMatcher {
                     let r0 = i * chunk_rows;
                     let rows = r0..(r0 + chunk_rows).min(h);
                     move || {
-                        c.transform(left, rows.clone(), ol);
-                        c.transform(right, rows, or);
+                        c.transform(left, rows.clone(), ol, false);
+                        c.transform(right, rows, or, true);
                     }
                 });
             run_jobs(self.pool.as_ref(), jobs);
@@ -337,6 +347,7 @@ impl SgmMatcher {
             w,
             d: self.d,
             params: &self.params,
+            planes: self.params.census.planes(),
             census_l: &self.census_l,
             census_r: &self.census_r,
         };
@@ -403,8 +414,10 @@ struct Ctx<'a> {
     w: usize,
     d: usize,
     params: &'a SgmParams,
-    census_l: &'a [u64],
-    census_r: &'a [u64],
+    /// Census byte planes per pixel.
+    planes: usize,
+    census_l: &'a [u8],
+    census_r: &'a [u8],
 }
 
 fn run_band(backend: Backend, ctx: &Ctx, band: &mut Band, out: &mut [f32], kind: &mut [u8]) {
@@ -550,25 +563,37 @@ fn reset_paths(band: &mut Band, w: usize, d: usize, ds: usize) {
     }
 }
 
-/// Census Hamming costs of row `y` for every pixel and disparity.
+/// Census Hamming costs of row `y` for every pixel and disparity: per byte plane, the XOR of
+/// the left pixel's byte with a contiguous run of the mirrored right row, bit-counted per byte.
 #[inline(always)]
-fn cost_row<V: Lanes>(ctx: &Ctx, y: usize, rr: &mut [u64], cost: &mut [u8], cmax: u8) {
-    let (w, d) = (ctx.w, ctx.d);
-    let cl = &ctx.census_l[y * w..(y + 1) * w];
-    let cr = &ctx.census_r[y * w..(y + 1) * w];
-    for (k, v) in rr[..w].iter_mut().enumerate() {
-        *v = cr[w - 1 - k];
+fn cost_row<V: Lanes>(ctx: &Ctx, y: usize, rr: &mut [u8], cost: &mut [u8], cmax: u8) {
+    type B<V> = <V as Lanes>::Bytes;
+    let (w, d, np) = (ctx.w, ctx.d, ctx.planes);
+    let rs = w + d;
+    let cl = &ctx.census_l[y * np * w..(y + 1) * np * w];
+    let cr = &ctx.census_r[y * np * w..(y + 1) * np * w];
+    // Each plane's padding (`d` zeros) is never written.
+    for g in 0..np {
+        rr[g * rs..g * rs + w].copy_from_slice(&cr[g * w..(g + 1) * w]);
     }
-    rr[w..].fill(0);
-    let bl = <V::Bytes as ByteLanes>::LANES;
+    let bl = <B<V> as ByteLanes>::LANES;
     let nk = d / bl;
+    let r = rr.as_ptr();
     for x in 0..w {
         let base = w - 1 - x;
+        let mut a = [B::<V>::splat(0); 8];
+        for (g, ag) in a.iter_mut().enumerate().take(np) {
+            *ag = B::<V>::splat(cl[g * w + x]);
+        }
         for k in 0..nk {
-            // SAFETY: base + d <= w - 1 + d < rr.len(); cost has w * d entries.
+            // SAFETY: g * rs + base + k * bl + bl <= np * rs = rr.len(); cost has w * d entries.
             unsafe {
-                V::Bytes::hamming(cl[x], rr.as_ptr().add(base + k * bl))
-                    .store(cost.as_mut_ptr().add(x * d + k * bl));
+                let off = base + k * bl;
+                let mut acc = B::<V>::xor_popcnt(a[0], r.add(off));
+                for (g, &ag) in a.iter().enumerate().take(np).skip(1) {
+                    acc = acc.add(B::<V>::xor_popcnt(ag, r.add(g * rs + off)));
+                }
+                acc.store(cost.as_mut_ptr().add(x * d + k * bl));
             }
         }
         // Disparities beyond the image's left edge get the largest cost.
@@ -752,7 +777,7 @@ fn finish_packed<V: Lanes>(ctx: &Ctx, sum: &[u16], sc: &mut RowScratch, bits: u3
     let mask = (1u16 << bits) - 1;
     let lr = p.lr_max_diff.is_some();
     let win = &mut *sc.window;
-    win.fill(u16::MAX);
+    win.fill(V::MAX);
     let wp = win.as_mut_ptr();
     let iota = sc.iota.as_ptr();
     let disp_r = &mut *sc.disp_r;
@@ -766,8 +791,8 @@ fn finish_packed<V: Lanes>(ctx: &Ctx, sum: &[u16], sc: &mut RowScratch, bits: u3
             if lr && x >= d {
                 disp_r[x - d] = (V::load(wp.add(d - l)).last() & mask) as i32;
             }
-            let mut mv = V::splat(u16::MAX);
-            let mut prev = V::splat(u16::MAX);
+            let mut mv = V::splat(V::MAX);
+            let mut prev = V::splat(V::MAX);
             for k in 0..nk {
                 let pk = V::load(sp.add(k * l))
                     .shl(bits)

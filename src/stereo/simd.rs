@@ -142,10 +142,13 @@ pub trait ByteLanes: Copy {
     fn min(self, o: Self) -> Self;
     /// Minimum over the lanes.
     fn hmin(self) -> u8;
-    /// Lane `i` = number of bits that differ between `a` and `b[i]` (at most 64).
+    /// Wrapping add.
+    fn add(self, o: Self) -> Self;
+    /// Lane `i` = number of bits that differ between `a` and `b[i]` (0..=8): one byte plane
+    /// of census Hamming distances.
     /// # Safety
     /// `b` valid for `LANES` reads.
-    unsafe fn hamming(a: u64, b: *const u64) -> Self;
+    unsafe fn xor_popcnt(a: Self, b: *const u8) -> Self;
 }
 
 /// The portable reference backend (`u16` lanes).
@@ -269,10 +272,14 @@ impl ByteLanes for ScalarBytes {
         *self.0.iter().min().expect("16 lanes")
     }
     #[inline(always)]
-    unsafe fn hamming(a: u64, b: *const u64) -> Self {
-        // SAFETY: the caller guarantees 16 readable census words.
+    fn add(self, o: Self) -> Self {
+        ScalarBytes(std::array::from_fn(|i| self.0[i].wrapping_add(o.0[i])))
+    }
+    #[inline(always)]
+    unsafe fn xor_popcnt(a: Self, b: *const u8) -> Self {
+        // SAFETY: the caller guarantees 16 readable bytes.
         ScalarBytes(std::array::from_fn(|i| {
-            (a ^ unsafe { *b.add(i) }).count_ones() as u8
+            (a.0[i] ^ unsafe { *b.add(i) }).count_ones() as u8
         }))
     }
 }
@@ -291,41 +298,6 @@ mod x86 {
     /// SSE2: 16 `u8` lanes.
     #[derive(Clone, Copy)]
     pub struct Sse2Bytes(__m128i);
-
-    /// Population count of each 64-bit half with SSE2 only (SWAR bytes, summed by `psadbw`).
-    #[inline(always)]
-    unsafe fn popcnt_epi64_sse2(x: __m128i) -> __m128i {
-        unsafe {
-            let m1 = _mm_set1_epi8(0x55);
-            let m2 = _mm_set1_epi8(0x33);
-            let m4 = _mm_set1_epi8(0x0f);
-            let x = _mm_sub_epi8(x, _mm_and_si128(_mm_srli_epi16(x, 1), m1));
-            let x = _mm_add_epi8(
-                _mm_and_si128(x, m2),
-                _mm_and_si128(_mm_srli_epi16(x, 2), m2),
-            );
-            let x = _mm_and_si128(_mm_add_epi8(x, _mm_srli_epi16(x, 4)), m4);
-            _mm_sad_epu8(x, _mm_setzero_si128())
-        }
-    }
-
-    /// Eight Hamming distances as `u16` (words `b[0..8]`), in order.
-    #[inline(always)]
-    unsafe fn hamming8_sse2(av: __m128i, b: *const u64) -> __m128i {
-        unsafe {
-            let c = |i: usize| {
-                popcnt_epi64_sse2(_mm_xor_si128(
-                    av,
-                    _mm_loadu_si128(b.add(2 * i) as *const __m128i),
-                ))
-            };
-            // Each `c` holds two counts in 32-bit lanes 0 and 2; two rounds of signed packing
-            // put the eight counts in order.
-            let ab = _mm_packs_epi32(c(0), c(1));
-            let cd = _mm_packs_epi32(c(2), c(3));
-            _mm_packs_epi32(ab, cd)
-        }
-    }
 
     impl Lanes for Sse2 {
         const LANES: usize = 8;
@@ -452,12 +424,23 @@ mod x86 {
             }
         }
         #[inline(always)]
-        unsafe fn hamming(a: u64, b: *const u64) -> Self {
+        fn add(self, o: Self) -> Self {
+            unsafe { Sse2Bytes(_mm_add_epi8(self.0, o.0)) }
+        }
+        #[inline(always)]
+        unsafe fn xor_popcnt(a: Self, b: *const u8) -> Self {
+            // SWAR bit counts within each byte (SSE2 has no byte shuffle).
             unsafe {
-                let av = _mm_set1_epi64x(a as i64);
-                let lo = hamming8_sse2(av, b);
-                let hi = hamming8_sse2(av, b.add(8));
-                Sse2Bytes(_mm_packus_epi16(lo, hi))
+                let x = _mm_xor_si128(a.0, _mm_loadu_si128(b as *const __m128i));
+                let m1 = _mm_set1_epi8(0x55);
+                let m2 = _mm_set1_epi8(0x33);
+                let m4 = _mm_set1_epi8(0x0f);
+                let x = _mm_sub_epi8(x, _mm_and_si128(_mm_srli_epi16(x, 1), m1));
+                let x = _mm_add_epi8(
+                    _mm_and_si128(x, m2),
+                    _mm_and_si128(_mm_srli_epi16(x, 2), m2),
+                );
+                Sse2Bytes(_mm_and_si128(_mm_add_epi8(x, _mm_srli_epi16(x, 4)), m4))
             }
         }
     }
@@ -592,39 +575,22 @@ mod x86 {
             }
         }
         #[inline(always)]
-        unsafe fn hamming(a: u64, b: *const u64) -> Self {
+        fn add(self, o: Self) -> Self {
+            unsafe { Avx2Bytes(_mm256_add_epi8(self.0, o.0)) }
+        }
+        #[inline(always)]
+        unsafe fn xor_popcnt(a: Self, b: *const u8) -> Self {
+            // Bit counts of both nibbles by table lookup (one byte shuffle each).
             unsafe {
-                let av = _mm256_set1_epi64x(a as i64);
                 let lut = _mm256_setr_epi8(
                     0, 1, 1, 2, 1, 2, 2, 3, 1, 2, 2, 3, 2, 3, 3, 4, 0, 1, 1, 2, 1, 2, 2, 3, 1, 2,
                     2, 3, 2, 3, 3, 4,
                 );
                 let low = _mm256_set1_epi8(0x0f);
-                let c = |i: usize| {
-                    let x =
-                        _mm256_xor_si256(av, _mm256_loadu_si256(b.add(4 * i) as *const __m256i));
-                    let lo = _mm256_shuffle_epi8(lut, _mm256_and_si256(x, low));
-                    let hi =
-                        _mm256_shuffle_epi8(lut, _mm256_and_si256(_mm256_srli_epi16(x, 4), low));
-                    _mm256_sad_epu8(_mm256_add_epi8(lo, hi), _mm256_setzero_si256())
-                };
-                // c(i) holds the counts of words 4i..4i+4 in its 64-bit lanes. Packing works
-                // per 128-bit half: afterwards half 0 holds words (4i, 4i+1) and half 1 words
-                // (4i+2, 4i+3) of every i, as byte pairs; a 64-bit permute and a byte shuffle
-                // interleave the pairs back into order.
-                let p01 = _mm256_packs_epi32(c(0), c(1));
-                let p23 = _mm256_packs_epi32(c(2), c(3));
-                let p45 = _mm256_packs_epi32(c(4), c(5));
-                let p67 = _mm256_packs_epi32(c(6), c(7));
-                let q0 = _mm256_packs_epi32(p01, p23);
-                let q1 = _mm256_packs_epi32(p45, p67);
-                let x = _mm256_packus_epi16(q0, q1);
-                let x = _mm256_permute4x64_epi64(x, 0b11_01_10_00);
-                let shuf = _mm256_setr_epi8(
-                    0, 1, 8, 9, 2, 3, 10, 11, 4, 5, 12, 13, 6, 7, 14, 15, 0, 1, 8, 9, 2, 3, 10, 11,
-                    4, 5, 12, 13, 6, 7, 14, 15,
-                );
-                Avx2Bytes(_mm256_shuffle_epi8(x, shuf))
+                let x = _mm256_xor_si256(a.0, _mm256_loadu_si256(b as *const __m256i));
+                let lo = _mm256_shuffle_epi8(lut, _mm256_and_si256(x, low));
+                let hi = _mm256_shuffle_epi8(lut, _mm256_and_si256(_mm256_srli_epi16(x, 4), low));
+                Avx2Bytes(_mm256_add_epi8(lo, hi))
             }
         }
     }
@@ -744,19 +710,12 @@ mod arm {
             unsafe { vminvq_u8(self.0) }
         }
         #[inline(always)]
-        unsafe fn hamming(a: u64, b: *const u64) -> Self {
-            unsafe {
-                let av = vdupq_n_u64(a);
-                let c = |i: usize| {
-                    vcntq_u8(vreinterpretq_u8_u64(veorq_u64(av, vld1q_u64(b.add(2 * i)))))
-                };
-                // Pairwise byte sums, three rounds: byte i of the result is word i's count.
-                let e01 = vpaddq_u8(c(0), c(1));
-                let e23 = vpaddq_u8(c(2), c(3));
-                let e45 = vpaddq_u8(c(4), c(5));
-                let e67 = vpaddq_u8(c(6), c(7));
-                NeonBytes(vpaddq_u8(vpaddq_u8(e01, e23), vpaddq_u8(e45, e67)))
-            }
+        fn add(self, o: Self) -> Self {
+            unsafe { NeonBytes(vaddq_u8(self.0, o.0)) }
+        }
+        #[inline(always)]
+        unsafe fn xor_popcnt(a: Self, b: *const u8) -> Self {
+            unsafe { NeonBytes(vcntq_u8(veorq_u8(a.0, vld1q_u8(b)))) }
         }
     }
 }
@@ -854,13 +813,19 @@ mod tests {
             assert!((0..n).all(|i| out[i] == bytes[i] as u16));
             hi.store(out.as_mut_ptr());
             assert!((0..n).all(|i| out[i] == bytes[n + i] as u16));
-            let w = words(7, nb);
+            x.add(y).store(ob.as_mut_ptr());
+            assert!((0..nb).all(|i| ob[i] == bytes[i].wrapping_add(bytes[nb + i])));
+            let w: Vec<u8> = words(7, nb).iter().map(|&v| v as u8).collect();
             for &c in &words(99, 5) {
-                V::Bytes::hamming(c, w.as_ptr()).store(ob.as_mut_ptr());
+                let a: Vec<u8> = (0..nb).map(|i| (c >> (i % 8 * 8)) as u8).collect();
+                V::Bytes::xor_popcnt(V::Bytes::load(a.as_ptr()), w.as_ptr()).store(ob.as_mut_ptr());
                 for i in 0..nb {
-                    assert_eq!(ob[i] as u32, (c ^ w[i]).count_ones(), "lane {i}");
+                    assert_eq!(ob[i] as u32, (a[i] ^ w[i]).count_ones(), "lane {i}");
                 }
             }
+            let all: Vec<u8> = (0..nb).map(|i| if i % 3 == 0 { 0xff } else { 0 }).collect();
+            V::Bytes::xor_popcnt(V::Bytes::splat(0), all.as_ptr()).store(ob.as_mut_ptr());
+            assert!((0..nb).all(|i| ob[i] == if i % 3 == 0 { 8 } else { 0 }));
         }
     }
 
