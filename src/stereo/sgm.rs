@@ -111,7 +111,8 @@ pub enum Invalid {
 struct Wta {
     best: u16,
     min: u16,
-    second: u16,
+    /// Passed the uniqueness test.
+    unique: bool,
     minus: u16,
     plus: u16,
 }
@@ -153,6 +154,8 @@ pub struct SgmMatcher {
     census_r: Vec<u8>,
     bands: Vec<Band>,
     kind: Vec<u8>,
+    /// Uniqueness thresholds by minimum sum ([`is_unique`]).
+    unique_thr: Vec<u16>,
     /// Worker threads, made once (`threads > 1`).
     pool: Option<rayon::ThreadPool>,
 }
@@ -264,6 +267,18 @@ impl SgmMatcher {
             census_r: vec![0; params.census.planes() * width * height],
             bands,
             kind: vec![0; width * height],
+            unique_thr: {
+                // Sums are at most paths * (max cost + P2); S * u < min * 100 <=> S < thr.
+                let paths = match params.paths {
+                    Paths::Five => 5,
+                    Paths::Eight => 8,
+                };
+                let smax = paths * (params.census.bits() as u32 + params.p2 as u32);
+                let u = 100 - params.uniqueness.min(99);
+                (0..=smax)
+                    .map(|m| (m * 100).div_ceil(u).min(0x7fff) as u16)
+                    .collect()
+            },
             pool: if threads > 1 {
                 Some(
                     rayon::ThreadPoolBuilder::new()
@@ -348,6 +363,7 @@ impl SgmMatcher {
             d: self.d,
             params: &self.params,
             planes: self.params.census.planes(),
+            unique_thr: &self.unique_thr,
             census_l: &self.census_l,
             census_r: &self.census_r,
         };
@@ -416,6 +432,8 @@ struct Ctx<'a> {
     params: &'a SgmParams,
     /// Census byte planes per pixel.
     planes: usize,
+    /// Uniqueness threshold by minimum sum.
+    unique_thr: &'a [u16],
     census_l: &'a [u8],
     census_r: &'a [u8],
 }
@@ -436,7 +454,7 @@ fn run_band(backend: Backend, ctx: &Ctx, band: &mut Band, out: &mut [f32], kind:
 }
 
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
+#[target_feature(enable = "avx2,popcnt")]
 unsafe fn band_avx2(ctx: &Ctx, band: &mut Band, out: &mut [f32], kind: &mut [u8]) {
     band_generic::<super::simd::Avx2>(ctx, band, out, kind)
 }
@@ -451,6 +469,9 @@ fn band_generic<V: Lanes>(ctx: &Ctx, band: &mut Band, out: &mut [f32], kind: &mu
     let rows = band.rows.clone();
     let core = band.core.clone();
     let cmax = p.census.bits() as u8;
+    // Two path costs (each at most max cost + P2) add up in u8 lanes without overflow: pairs
+    // are summed before widening to u16.
+    let narrow = 2 * (p.census.bits() + p.p2 as usize) <= 255;
 
     reset_paths(band, w, d, ds);
     for y in rows.clone() {
@@ -474,6 +495,7 @@ fn band_generic<V: Lanes>(ctx: &Ctx, band: &mut Band, out: &mut [f32], kind: &mu
                 Some(&mut band.h),
                 p.p1,
                 p.p2,
+                narrow,
                 sum,
                 None,
             );
@@ -518,6 +540,7 @@ fn band_generic<V: Lanes>(ctx: &Ctx, band: &mut Band, out: &mut [f32], kind: &mu
                 None,
                 p.p1,
                 p.p2,
+                narrow,
                 &mut band.sum,
                 Some(&band.volume[i..i + w * d]),
             );
@@ -605,7 +628,9 @@ fn cost_row<V: Lanes>(ctx: &Ctx, y: usize, rr: &mut [u8], cost: &mut [u8], cmax:
 
 /// One row of path aggregation: the three directions from the previous row (`prev`, by
 /// predecessor offsets -1, 0, +1 in x) and, when `h` is given, left-to-right and right-to-left.
-/// `sum = init + sum of the path costs` (`init` = 0 when `None`).
+/// `sum = init + sum of the path costs` (`init` = 0 when `None`). `narrow`: two path costs
+/// add up in `u8` without saturating (2 * (max cost + P2) <= 255), so pairs are summed before
+/// they are widened to `u16` (half the widening).
 ///
 /// # Safety
 /// `cost`, `sum` and `init` hold `w * d` values; `prev`/`cur` hold `(w + 2) * (d + 2 * PAD)`;
@@ -624,6 +649,7 @@ unsafe fn pass_row<V: Lanes>(
     h: Option<&mut [Vec<u8>; 2]>,
     p1: u8,
     p2: u8,
+    narrow: bool,
     sum: &mut [u16],
     init: Option<&[u16]>,
 ) {
@@ -683,22 +709,32 @@ unsafe fn pass_row<V: Lanes>(
                     }
                     None => (V::splat(0), V::splat(0)),
                 };
+                let mut lvs = [B::<V>::splat(0); 4];
                 for dir in 0..3 {
                     let pb = pp[dir].add((x + dir) * ds + off);
                     let lv = step(cv, pb, mp[dir], mp2[dir], vp1);
                     lv.store(cp[dir].add((x + 1) * ds + off));
                     mn[dir] = mn[dir].min(lv);
-                    let (a, b) = V::widen(lv);
-                    lo = lo.add(a);
-                    hi = hi.add(b);
+                    lvs[dir] = lv;
                 }
                 if has_h {
                     let lv = step(cv, hp.add(off), hm, hm2, vp1);
                     lv.store(hc.add(off));
                     mn[3] = mn[3].min(lv);
-                    let (a, b) = V::widen(lv);
-                    lo = lo.add(a);
-                    hi = hi.add(b);
+                    lvs[3] = lv;
+                }
+                if narrow {
+                    for pair in [lvs[0].adds(lvs[1]), lvs[2].adds(lvs[3])] {
+                        let (a, b) = V::widen(pair);
+                        lo = lo.add(a);
+                        hi = hi.add(b);
+                    }
+                } else {
+                    for &lv in &lvs[..3 + has_h as usize] {
+                        let (a, b) = V::widen(lv);
+                        lo = lo.add(a);
+                        hi = hi.add(b);
+                    }
                 }
                 lo.store(sp);
                 hi.store(sp.add(l));
@@ -767,6 +803,44 @@ fn finish_row<V: Lanes>(
     finish_pixels(ctx, &sc, out, kind);
 }
 
+/// The uniqueness test of one pixel's sums `sp[..d]` with winner `best` and minimum `min`:
+/// every sum beyond `best +- 1` exceeds the minimum by `uniqueness` percent
+/// (`S * (100 - u) >= min * 100`). Counted as the sums below the threshold, which must be
+/// only the winner's and its neighbours'.
+///
+/// # Safety
+/// `sp` valid for `d` reads, `d` a multiple of `V::LANES`, `best < d`.
+#[inline(always)]
+unsafe fn is_unique<V: Lanes>(
+    sp: *const u16,
+    d: usize,
+    best: usize,
+    min: u16,
+    uniqueness: u32,
+    thr_table: &[u16],
+) -> bool {
+    if uniqueness == 0 {
+        return true;
+    }
+    // S * u < min * 100  <=>  S < ceil(min * 100 / u), tabulated (sums stay below 0x7fff).
+    let thr = thr_table[min as usize];
+    let tv = V::splat(thr);
+    let mut below = 0;
+    for k in 0..d / V::LANES {
+        // SAFETY: within `d` values.
+        below += unsafe { V::load(sp.add(k * V::LANES)) }
+            .lt_lanes(tv)
+            .count_ones();
+    }
+    // SAFETY: best - 1 and best + 1 are read only inside 0..d.
+    let near = unsafe {
+        (min < thr) as u32
+            + (best > 0 && *sp.add(best - 1) < thr) as u32
+            + (best + 1 < d && *sp.add(best + 1) < thr) as u32
+    };
+    below / V::LANE_BITS == near
+}
+
 /// [`finish_row`]'s winners with packed sums (`bits` bits of disparity).
 #[inline(always)]
 fn finish_packed<V: Lanes>(ctx: &Ctx, sum: &[u16], sc: &mut RowScratch, bits: u32) {
@@ -807,19 +881,11 @@ fn finish_packed<V: Lanes>(ctx: &Ctx, sum: &[u16], sc: &mut RowScratch, bits: u3
             let m = mv.hmin();
             let best = (m & mask) as usize;
             let min = m >> bits;
-            let second = if p.uniqueness > 0 {
-                let mut mv = V::splat(0x7fff);
-                for k in 0..nk {
-                    mv = mv.min(V::load(sp.add(k * l)).exclude_near((k * l) as u16, best as u16));
-                }
-                mv.hmin()
-            } else {
-                u16::MAX
-            };
+            let unique = is_unique::<V>(sp, d, best, min, p.uniqueness, ctx.unique_thr);
             sc.wta[x] = Wta {
                 best: best as u16,
                 min,
-                second,
+                unique,
                 minus: if best > 0 { *sp.add(best - 1) } else { min },
                 plus: if best + 1 < d { *sp.add(best + 1) } else { min },
             };
@@ -857,20 +923,12 @@ fn finish_plain<V: Lanes>(ctx: &Ctx, sum: &[u16], sc: &mut RowScratch) {
                     break;
                 }
             }
-            let second = if p.uniqueness > 0 {
-                let mut mv = V::load(sp).exclude_near(0, best as u16);
-                for k in 1..nk {
-                    mv = mv.min(V::load(sp.add(k * l)).exclude_near((k * l) as u16, best as u16));
-                }
-                mv.hmin()
-            } else {
-                u16::MAX
-            };
+            let unique = is_unique::<V>(sp, d, best, m, p.uniqueness, ctx.unique_thr);
             let saved = [row[best.saturating_sub(1)], m, row[(best + 1).min(d - 1)]];
             sc.wta[x] = Wta {
                 best: best as u16,
                 min: m,
-                second,
+                unique,
                 minus: if best > 0 { saved[0] } else { m },
                 plus: if best + 1 < d { saved[2] } else { m },
             };
@@ -942,8 +1000,7 @@ fn finish_pixels(ctx: &Ctx, sc: &RowScratch, out: &mut [f32], kind: &mut [u8]) {
     for x in 0..w {
         let r = sc.wta[x];
         let b = r.best as usize;
-        let unique = p.uniqueness == 0
-            || (r.second as u32) * (100 - p.uniqueness.min(99)) >= (r.min as u32) * 100;
+        let unique = r.unique;
         let mismatch = (b > x) | !unique;
         let occluded = match p.lr_max_diff {
             Some(maxdiff) => {

@@ -26,7 +26,7 @@ impl Backend {
     pub fn best() -> Backend {
         #[cfg(target_arch = "x86_64")]
         {
-            if std::arch::is_x86_feature_detected!("avx2") {
+            if avx2_available() {
                 return Backend::Avx2;
             }
             Backend::Sse2
@@ -47,7 +47,7 @@ impl Backend {
         #[cfg(target_arch = "x86_64")]
         {
             v.push(Backend::Sse2);
-            if std::arch::is_x86_feature_detected!("avx2") {
+            if avx2_available() {
                 v.push(Backend::Avx2);
             }
         }
@@ -78,6 +78,12 @@ impl Backend {
             Backend::Neon => "neon",
         }
     }
+}
+
+/// Whether the AVX2 backend can run: AVX2 and POPCNT (every AVX2 CPU has both).
+#[cfg(target_arch = "x86_64")]
+fn avx2_available() -> bool {
+    std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("popcnt")
 }
 
 /// A vector of `u16` lanes. Pointer arguments must be valid for `LANES` elements; no alignment
@@ -116,8 +122,8 @@ pub trait Lanes: Copy {
     }
     /// The bytes widened to `u16`: (lanes 0..LANES, lanes LANES..2*LANES).
     fn widen(b: Self::Bytes) -> (Self, Self);
-    /// Lanes whose index `base + i` is within 1 of `best` set to `0x7fff` (values < 0x8000).
-    fn exclude_near(self, base: u16, best: u16) -> Self;
+    /// A mask with `LANE_BITS` set bits for every lane where `self < o` (values < 0x8000).
+    fn lt_lanes(self, o: Self) -> u64;
     /// `[prev[LANES - 1], self[0], ..., self[LANES - 2]]`: shifts one lane up, carrying in.
     fn shift_in(self, prev: Self) -> Self;
     /// The last lane.
@@ -216,14 +222,12 @@ impl Lanes for Scalar {
         )
     }
     #[inline(always)]
-    fn exclude_near(self, base: u16, best: u16) -> Self {
-        Scalar(std::array::from_fn(|i| {
-            if (base + i as u16).abs_diff(best) <= 1 {
-                0x7fff
-            } else {
-                self.0[i]
-            }
-        }))
+    fn lt_lanes(self, o: Self) -> u64 {
+        let mut m = 0;
+        for i in 0..8 {
+            m |= ((self.0[i] < o.0[i]) as u64) << i;
+        }
+        m
     }
     #[inline(always)]
     fn shift_in(self, prev: Self) -> Self {
@@ -357,20 +361,8 @@ mod x86 {
             }
         }
         #[inline(always)]
-        fn exclude_near(self, base: u16, best: u16) -> Self {
-            unsafe {
-                let idx = _mm_add_epi16(
-                    _mm_setr_epi16(0, 1, 2, 3, 4, 5, 6, 7),
-                    _mm_set1_epi16(base as i16),
-                );
-                let b = _mm_set1_epi16(best as i16);
-                let dist = _mm_max_epi16(_mm_sub_epi16(idx, b), _mm_sub_epi16(b, idx));
-                let near = _mm_cmpgt_epi16(_mm_set1_epi16(2), dist);
-                Sse2(_mm_or_si128(
-                    self.0,
-                    _mm_and_si128(near, _mm_set1_epi16(0x7fff)),
-                ))
-            }
+        fn lt_lanes(self, o: Self) -> u64 {
+            unsafe { _mm_movemask_epi8(_mm_cmpgt_epi16(o.0, self.0)) as u32 as u64 }
         }
         #[inline(always)]
         fn shift_in(self, prev: Self) -> Self {
@@ -509,23 +501,20 @@ mod x86 {
             }
         }
         #[inline(always)]
-        fn exclude_near(self, base: u16, best: u16) -> Self {
-            unsafe {
-                let iota = _mm256_setr_epi16(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
-                let idx = _mm256_add_epi16(iota, _mm256_set1_epi16(base as i16));
-                let dist = _mm256_abs_epi16(_mm256_sub_epi16(idx, _mm256_set1_epi16(best as i16)));
-                let near = _mm256_cmpgt_epi16(_mm256_set1_epi16(2), dist);
-                Avx2(_mm256_or_si256(
-                    self.0,
-                    _mm256_and_si256(near, _mm256_set1_epi16(0x7fff)),
-                ))
-            }
+        fn lt_lanes(self, o: Self) -> u64 {
+            // Signed comparison: the values are below 0x8000.
+            unsafe { _mm256_movemask_epi8(_mm256_cmpgt_epi16(o.0, self.0)) as u32 as u64 }
         }
         #[inline(always)]
         fn shift_in(self, prev: Self) -> Self {
             unsafe {
-                // Low half: (prev.hi, self.lo); high half: (self.lo, self.hi).
-                let t = _mm256_permute2x128_si256(prev.0, self.0, 0x21);
+                // Low half: (prev.hi, self.lo); high half: (self.lo, self.hi). Built by an
+                // extract and an insert: on AMD Zen 1 `vperm2i128` costs 8 micro-ops, these 3.
+                let t = _mm256_inserti128_si256(
+                    _mm256_castsi128_si256(_mm256_extracti128_si256(prev.0, 1)),
+                    _mm256_castsi256_si128(self.0),
+                    1,
+                );
                 Avx2(_mm256_alignr_epi8(self.0, t, 14))
             }
         }
@@ -661,12 +650,10 @@ mod arm {
             unsafe { (Neon(vmovl_u8(vget_low_u8(b.0))), Neon(vmovl_high_u8(b.0))) }
         }
         #[inline(always)]
-        fn exclude_near(self, base: u16, best: u16) -> Self {
+        fn lt_lanes(self, o: Self) -> u64 {
             unsafe {
-                const IOTA: [u16; 8] = [0, 1, 2, 3, 4, 5, 6, 7];
-                let idx = vaddq_u16(vld1q_u16(IOTA.as_ptr()), vdupq_n_u16(base));
-                let near = vcltq_u16(vabdq_u16(idx, vdupq_n_u16(best)), vdupq_n_u16(2));
-                Neon(vorrq_u16(self.0, vandq_u16(near, vdupq_n_u16(0x7fff))))
+                let lt = vcltq_u16(self.0, o.0);
+                vget_lane_u64(vreinterpret_u64_u8(vmovn_u16(lt)), 0)
             }
         }
         #[inline(always)]
@@ -771,16 +758,17 @@ mod tests {
                 let bits = (m >> (i as u32 * V::LANE_BITS)) & ((1 << V::LANE_BITS) - 1);
                 assert_eq!(bits != 0, data[i] <= data[n + i]);
             }
-            for (base, best) in [(0u16, 0u16), (0, 5), (16, 15), (16, 17), (32, 100)] {
-                a.exclude_near(base, best).store(out.as_mut_ptr());
-                for i in 0..n {
-                    let near = (base + i as u16).abs_diff(best) <= 1;
-                    assert_eq!(
-                        out[i],
-                        if near { 0x7fff } else { data[i] },
-                        "{base} {best} {i}"
-                    );
-                }
+            let m = a.lt_lanes(b);
+            for i in 0..n {
+                let bits = (m >> (i as u32 * V::LANE_BITS)) & ((1 << V::LANE_BITS) - 1);
+                assert_eq!(
+                    bits,
+                    if data[i] < data[n + i] {
+                        (1 << V::LANE_BITS) - 1
+                    } else {
+                        0
+                    }
+                );
             }
             a.shift_in(b).store(out.as_mut_ptr());
             assert_eq!(out[0], data[2 * n - 1]);
@@ -839,7 +827,7 @@ mod tests {
     fn x86_ops() {
         check::<Sse2>();
         if Backend::Avx2.is_available() {
-            #[target_feature(enable = "avx2")]
+            #[target_feature(enable = "avx2,popcnt")]
             unsafe fn run() {
                 check::<Avx2>();
             }
