@@ -106,15 +106,40 @@ pub enum Invalid {
     Mismatch = 2,
 }
 
-/// Winner-takes-all result of one pixel.
-#[derive(Clone, Copy, Debug, Default)]
-struct Wta {
-    best: u16,
-    min: u16,
-    /// Passed the uniqueness test.
-    unique: bool,
-    minus: u16,
-    plus: u16,
+/// Winner-takes-all results of one row, one array per field (so that the per-pixel checks
+/// vectorise).
+struct Winners {
+    best: Vec<u16>,
+    min: Vec<u16>,
+    /// 1 where the pixel passed the uniqueness test.
+    unique: Vec<u8>,
+    /// Sums at `best - 1` and `best + 1` (`min` at the ends of the range).
+    minus: Vec<u16>,
+    plus: Vec<u16>,
+    /// The right view's winner at `x - best`.
+    dr: Vec<i32>,
+}
+
+impl Winners {
+    fn new(w: usize) -> Self {
+        Winners {
+            best: vec![0; w],
+            min: vec![0; w],
+            unique: vec![0; w],
+            minus: vec![0; w],
+            plus: vec![0; w],
+            dr: vec![0; w],
+        }
+    }
+
+    #[inline(always)]
+    fn set(&mut self, x: usize, best: usize, min: u16, unique: bool, minus: u16, plus: u16) {
+        self.best[x] = best as u16;
+        self.min[x] = min;
+        self.unique[x] = unique as u8;
+        self.minus[x] = minus;
+        self.plus[x] = plus;
+    }
 }
 
 /// Per-band scratch buffers.
@@ -134,7 +159,7 @@ struct Band {
     mincur: [Vec<u8>; 3],
     /// Horizontal path costs of the previous and current pixel.
     h: [Vec<u8>; 2],
-    wta: Vec<Wta>,
+    wta: Winners,
     disp_r: Vec<i32>,
     right_min: Vec<u16>,
     window: Vec<u16>,
@@ -247,7 +272,7 @@ impl SgmMatcher {
                 minprev: [vec![0; width + 2], vec![0; width + 2], vec![0; width + 2]],
                 mincur: [vec![0; width + 2], vec![0; width + 2], vec![0; width + 2]],
                 h: [hvec(), hvec()],
-                wta: vec![Wta::default(); width],
+                wta: Winners::new(width),
                 disp_r: vec![0; width],
                 right_min: vec![0x7fff; width + d + 16],
                 window: vec![0; d],
@@ -568,7 +593,7 @@ fn band_generic<V: Lanes>(ctx: &Ctx, band: &mut Band, out: &mut [f32], kind: &mu
 }
 
 struct RowScratch<'a> {
-    wta: &'a mut [Wta],
+    wta: &'a mut Winners,
     disp_r: &'a mut [i32],
     right_min: &'a mut [u16],
     window: &'a mut [u16],
@@ -800,7 +825,7 @@ fn finish_row<V: Lanes>(
     } else {
         finish_plain::<V>(ctx, sum, &mut sc);
     }
-    finish_pixels(ctx, &sc, out, kind);
+    finish_pixels(ctx, &mut sc, out, kind);
 }
 
 /// The uniqueness test of one pixel's sums `sp[..d]` with winner `best` and minimum `min`:
@@ -882,13 +907,14 @@ fn finish_packed<V: Lanes>(ctx: &Ctx, sum: &[u16], sc: &mut RowScratch, bits: u3
             let best = (m & mask) as usize;
             let min = m >> bits;
             let unique = is_unique::<V>(sp, d, best, min, p.uniqueness, ctx.unique_thr);
-            sc.wta[x] = Wta {
-                best: best as u16,
+            sc.wta.set(
+                x,
+                best,
                 min,
                 unique,
-                minus: if best > 0 { *sp.add(best - 1) } else { min },
-                plus: if best + 1 < d { *sp.add(best + 1) } else { min },
-            };
+                if best > 0 { *sp.add(best - 1) } else { min },
+                if best + 1 < d { *sp.add(best + 1) } else { min },
+            );
         }
     }
     if lr {
@@ -925,13 +951,14 @@ fn finish_plain<V: Lanes>(ctx: &Ctx, sum: &[u16], sc: &mut RowScratch) {
             }
             let unique = is_unique::<V>(sp, d, best, m, p.uniqueness, ctx.unique_thr);
             let saved = [row[best.saturating_sub(1)], m, row[(best + 1).min(d - 1)]];
-            sc.wta[x] = Wta {
-                best: best as u16,
-                min: m,
+            sc.wta.set(
+                x,
+                best,
+                m,
                 unique,
-                minus: if best > 0 { saved[0] } else { m },
-                plus: if best + 1 < d { saved[2] } else { m },
-            };
+                if best > 0 { saved[0] } else { m },
+                if best + 1 < d { saved[2] } else { m },
+            );
         }
     }
     // The right view's winners from the same sums: right pixel xr sees S(xr + d, d). A
@@ -993,28 +1020,34 @@ fn finish_plain<V: Lanes>(ctx: &Ctx, sum: &[u16], sc: &mut RowScratch) {
 
 /// [`finish_row`]'s checks and sub-pixel refinement per pixel, from the winners.
 #[inline(always)]
-fn finish_pixels(ctx: &Ctx, sc: &RowScratch, out: &mut [f32], kind: &mut [u8]) {
+fn finish_pixels(ctx: &Ctx, sc: &mut RowScratch, out: &mut [f32], kind: &mut [u8]) {
     let (w, d) = (ctx.w, ctx.d);
     let p = ctx.params;
-    // Branch-free: which check fails depends on the image, not on anything predictable.
+    let wt = &mut *sc.wta;
+    // The right view's winner at each pixel's match (a gather), then branch-free checks over
+    // the arrays, which the compiler vectorises: which check fails depends on the image, not
+    // on anything predictable.
+    let lr = p.lr_max_diff.is_some();
+    let maxdiff = p.lr_max_diff.unwrap_or(0) as i32;
+    if lr {
+        for (x, (dr, &b)) in wt.dr[..w].iter_mut().zip(&wt.best[..w]).enumerate() {
+            *dr = sc.disp_r[x.saturating_sub(b as usize)];
+        }
+    }
+    let (out, kind) = (&mut out[..w], &mut kind[..w]);
+    let (best, min, unique) = (&wt.best[..w], &wt.min[..w], &wt.unique[..w]);
+    let (minus, plus, drs) = (&wt.minus[..w], &wt.plus[..w], &wt.dr[..w]);
     for x in 0..w {
-        let r = sc.wta[x];
-        let b = r.best as usize;
-        let unique = r.unique;
-        let mismatch = (b > x) | !unique;
-        let occluded = match p.lr_max_diff {
-            Some(maxdiff) => {
-                let dr = sc.disp_r[x.saturating_sub(b)];
-                (dr < 0) | ((dr - b as i32).abs() > maxdiff as i32)
-            }
-            None => false,
-        };
+        let b = best[x] as i32;
+        let mismatch = (b > x as i32) | (unique[x] == 0);
+        let dr = drs[x];
+        let occluded = lr & ((dr < 0) | ((dr - b).abs() > maxdiff));
         // Equiangular (V-shaped) fit: census costs are L1-like, for which a parabola pulls
         // sub-pixel positions towards integers.
-        let (m, a, c) = (r.min as i32, r.minus as i32, r.plus as i32);
+        let (m, a, c) = (min[x] as i32, minus[x] as i32, plus[x] as i32);
         let denom = 2 * (a - m).max(c - m).max(1);
         let frac = ((a - c) as f32 / denom as f32).clamp(-0.5, 0.5);
-        let sub = p.subpixel & (b > 0) & (b + 1 < d);
+        let sub = p.subpixel & (b > 0) & (b + 1 < d as i32);
         let disp = b as f32 + if sub { frac } else { 0.0 };
         out[x] = if mismatch | occluded { INVALID } else { disp };
         kind[x] = if mismatch {
