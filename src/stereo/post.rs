@@ -115,13 +115,24 @@ impl SpeckleFilter {
                 let mut done = (NO_RUN, NO_RUN);
                 for x0 in (0..w).step_by(64) {
                     let x1 = (x0 + 64).min(w);
-                    let mut links = 0u64;
-                    for x in x0..x1 {
+                    // 0/1 bytes first (a loop the compiler vectorises), then packed into bits
+                    // eight at a time by a multiply.
+                    let mut lk = [0u8; 64];
+                    for (((l, &a), &b), (&c, &p)) in lk
+                        .iter_mut()
+                        .zip(&row[x0..x1])
+                        .zip(&above[x0..x1])
+                        .zip(cur[x0..x1].iter().zip(&prev[x0..x1]))
+                    {
                         // `&`, not `&&`: no branches.
-                        let link = (cur[x] != NO_RUN)
-                            & (prev[x] != NO_RUN)
-                            & ((row[x] - above[x]).abs() <= max_diff);
-                        links |= (link as u64) << (x - x0);
+                        *l = ((c != NO_RUN) & (p != NO_RUN) & ((a - b).abs() <= max_diff)) as u8;
+                    }
+                    let mut links = 0u64;
+                    for (i, b8) in lk.chunks_exact(8).enumerate() {
+                        let v = u64::from_le_bytes(b8.try_into().expect("8 bytes"));
+                        // Byte i (0 or 1) lands on bit 56 + i; the partial products never carry.
+                        let bits = (v.wrapping_mul(0x0102_0408_1020_4080) >> 56) as u8;
+                        links |= (bits as u64) << (8 * i);
                     }
                     while links != 0 {
                         let x = x0 + links.trailing_zeros() as usize;
