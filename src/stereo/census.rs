@@ -143,22 +143,36 @@ impl Census {
             }
             // Comparisons in u8 lanes, eight neighbours per byte plane: bit k of plane g is
             // neighbour 8g + k in row-major window order (the centre skipped).
+            // Eight neighbours per pass, so that each plane byte is stored once; missing
+            // neighbours of the last plane point at the centre (never darker than itself).
             let (padded, planes) = (&self.padded, &mut self.planes);
-            planes.fill(0);
-            let centre = &padded[ry * pw + rx..ry * pw + rx + w];
-            let mut bit = 0usize;
+            let cofs = ry * pw + rx;
+            let centre = &padded[cofs..cofs + w];
+            let mut offs = [cofs; 64];
+            let mut bits = 0usize;
             for j in 0..self.window.height {
                 for i in 0..self.window.width {
-                    if !self.window.uses(i, j) {
-                        continue;
+                    if self.window.uses(i, j) {
+                        offs[bits] = j * pw + i;
+                        bits += 1;
                     }
-                    let nb = &padded[j * pw + i..j * pw + i + w];
-                    let plane = &mut planes[(bit / 8) * w..(bit / 8 + 1) * w];
-                    let k = (bit % 8) as u32;
-                    for ((o, &c), &n) in plane.iter_mut().zip(centre).zip(nb) {
-                        *o |= ((n < c) as u8) << k;
+                }
+            }
+            for (g, plane) in planes
+                .chunks_exact_mut(w)
+                .take(bits.div_ceil(8))
+                .enumerate()
+            {
+                let nb: [&[u8]; 8] = std::array::from_fn(|k| {
+                    let o = offs[8 * g + k];
+                    &padded[o..o + w]
+                });
+                for (x, (o, &c)) in plane.iter_mut().zip(centre).enumerate() {
+                    let mut b = 0u8;
+                    for (k, n) in nb.iter().enumerate() {
+                        b |= ((n[x] < c) as u8) << k;
                     }
-                    bit += 1;
+                    *o = b;
                 }
             }
             let np = self.window.planes();
