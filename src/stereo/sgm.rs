@@ -613,10 +613,27 @@ fn reset_paths(band: &mut Band, w: usize, d: usize, ds: usize) {
 
 /// Census Hamming costs of row `y` for every pixel and disparity: per byte plane, the XOR of
 /// the left pixel's byte with a contiguous run of the mirrored right row, bit-counted per byte.
+/// (The default census's 4 planes get a copy with the plane count fixed, fully unrolled.)
 #[inline(always)]
 fn cost_row<V: Lanes>(ctx: &Ctx, y: usize, rr: &mut [u8], cost: &mut [u8], cmax: u8) {
+    match ctx.planes {
+        4 => cost_row_np::<V, 4>(ctx, y, rr, cost, cmax),
+        _ => cost_row_np::<V, 0>(ctx, y, rr, cost, cmax),
+    }
+}
+
+/// [`cost_row`] for `NP` planes (`NP = 0`: `ctx.planes`).
+#[inline(always)]
+fn cost_row_np<V: Lanes, const NP: usize>(
+    ctx: &Ctx,
+    y: usize,
+    rr: &mut [u8],
+    cost: &mut [u8],
+    cmax: u8,
+) {
     type B<V> = <V as Lanes>::Bytes;
-    let (w, d, np) = (ctx.w, ctx.d, ctx.planes);
+    let (w, d) = (ctx.w, ctx.d);
+    let np = if NP == 0 { ctx.planes } else { NP };
     let rs = w + d;
     let cl = &ctx.census_l[y * np * w..(y + 1) * np * w];
     let cr = &ctx.census_r[y * np * w..(y + 1) * np * w];
