@@ -3,7 +3,7 @@
 //! Per row: census Hamming costs `C(x, d)` for all disparities, then path costs
 //! `L_r(p, d) = C(p, d) + min(L_r(p-r, d), L_r(p-r, d±1) + P1, min_k L_r(p-r, k) + P2) - min_k L_r(p-r, k)`
 //! along 5 or 8 directions, summed into `S(p, d)`; winner-takes-all with a uniqueness test,
-//! parabolic sub-pixel refinement and a left-right consistency check against the right view's
+//! equiangular sub-pixel refinement and a left-right consistency check against the right view's
 //! winners computed from the same sums (`argmin_d S(x_r + d, d)`, Hirschmüller's shortcut).
 //!
 //! - **5 paths** (default, one pass, no cost volume): left-to-right, right-to-left, and the three
@@ -24,6 +24,14 @@
 //! (64 disparities, 5 paths, P1 7, P2 80) it scores bad-2.0 9.7 % against the dense window's
 //! 8.6 %, and on the simulator sessions (`cargo bench --bench stereo_sim`) it gives the better
 //! free space (median error 0.57 m against 0.75 m).
+//!
+//! Speed (320x240, 64 disparities, 5 paths, one thread, AMD EPYC Zen 1 at 2 GHz, where a
+//! 256-bit operation costs two 128-bit micro-ops, so AVX2 and SSE2 aggregate about equally
+//! fast): about 6.9 ms of thread CPU for the matcher, of which path aggregation ~45 %, the
+//! winner step ~25 %, costs ~17 % and the census ~5 %; speckle removal and hole filling
+//! ([`super::post`]) add about 2.7 ms. The aggregation is close to the machine's vector
+//! throughput for 5 paths x 64 disparities; dropping a path (4 paths) was tried and gave
+//! obstacle overestimates beyond 0.2 m on the simulator sessions.
 //!
 //! Threads: rows are split into bands processed in parallel (a rayon pool made once). A band also
 //! runs `BAND_MARGIN` rows above (and, for 8 paths, below) its own, so the vertical paths enter it
