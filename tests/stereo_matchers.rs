@@ -30,7 +30,8 @@ fn sgm_on_middlebury_motorcycle() {
         s.density * 100.0,
         matched * 100.0
     );
-    // Measured 8.7 % (OpenCV's SGBM: about 18 %); the target is 12 %.
+    // Measured 9.7 % with the 9x7 checkerboard census (8.6 % with the dense 9x7 window;
+    // OpenCV's SGBM: about 18 %); the target is 12 %.
     assert!(s.bad <= 0.105, "bad-2.0 {}", s.bad);
     assert!(s.density >= 0.99);
     assert!(matched >= 0.8, "{matched}");
