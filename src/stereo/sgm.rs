@@ -3,7 +3,7 @@
 //! Per row: census Hamming costs `C(x, d)` for all disparities, then path costs
 //! `L_r(p, d) = C(p, d) + min(L_r(p-r, d), L_r(p-r, d±1) + P1, min_k L_r(p-r, k) + P2) - min_k L_r(p-r, k)`
 //! along 5 or 8 directions, summed into `S(p, d)`; winner-takes-all with a uniqueness test,
-//! parabolic sub-pixel refinement and a left-right consistency check against the right view's
+//! equiangular sub-pixel refinement and a left-right consistency check against the right view's
 //! winners computed from the same sums (`argmin_d S(x_r + d, d)`, Hirschmüller's shortcut).
 //!
 //! - **5 paths** (default, one pass, no cost volume): left-to-right, right-to-left, and the three
@@ -15,8 +15,23 @@
 //! inner loop is a run of vector operations ([`super::simd`]). Costs and path costs are `u8`
 //! (32 lanes per AVX2 register): a path cost never exceeds `max cost + P2`, which the parameters
 //! keep below 256, and saturating arithmetic then gives exactly the unbounded result. The sums
-//! `S` are `u16`. The right census row is stored reversed so that `census_r[x - d]` for
-//! consecutive `d` is a contiguous load.
+//! `S` are `u16`. Census strings are byte planes ([`super::census`]); the right view's rows are
+//! stored mirrored so that `census_r[x - d]` for consecutive `d` is a contiguous load, and a
+//! cost vector is the sum over planes of byte-wise XOR bit counts.
+//!
+//! The default census is the 9x7 window sampled as a checkerboard (32 bits, 4 planes): half
+//! the cost of the dense 62-bit window for the same support. On the Middlebury motorcycle pair
+//! (64 disparities, 5 paths, P1 7, P2 80) it scores bad-2.0 9.7 % against the dense window's
+//! 8.6 %, and on the simulator sessions (`cargo bench --bench stereo_sim`) it gives the better
+//! free space (median error 0.57 m against 0.75 m).
+//!
+//! Speed (320x240, 64 disparities, 5 paths, one thread, AMD EPYC Zen 1 at 2 GHz, where a
+//! 256-bit operation costs two 128-bit micro-ops, so AVX2 and SSE2 aggregate about equally
+//! fast): about 6.9 ms of thread CPU for the matcher, of which path aggregation ~45 %, the
+//! winner step ~25 %, costs ~17 % and the census ~5 %; speckle removal and hole filling
+//! ([`super::post`]) add about 2.7 ms. The aggregation is close to the machine's vector
+//! throughput for 5 paths x 64 disparities; dropping a path (4 paths) was tried and gave
+//! obstacle overestimates beyond 0.2 m on the simulator sessions.
 //!
 //! Threads: rows are split into bands processed in parallel (a rayon pool made once). A band also
 //! runs `BAND_MARGIN` rows above (and, for 8 paths, below) its own, so the vertical paths enter it
@@ -74,7 +89,7 @@ impl Default for SgmParams {
     fn default() -> Self {
         SgmParams {
             num_disp: 64,
-            census: CensusWindow::W9X7,
+            census: CensusWindow::W9X7_SPARSE,
             p1: 7,
             p2: 80,
             paths: Paths::Five,
@@ -99,14 +114,40 @@ pub enum Invalid {
     Mismatch = 2,
 }
 
-/// Winner-takes-all result of one pixel.
-#[derive(Clone, Copy, Debug, Default)]
-struct Wta {
-    best: u16,
-    min: u16,
-    second: u16,
-    minus: u16,
-    plus: u16,
+/// Winner-takes-all results of one row, one array per field (so that the per-pixel checks
+/// vectorise).
+struct Winners {
+    best: Vec<u16>,
+    min: Vec<u16>,
+    /// 1 where the pixel passed the uniqueness test.
+    unique: Vec<u8>,
+    /// Sums at `best - 1` and `best + 1` (`min` at the ends of the range).
+    minus: Vec<u16>,
+    plus: Vec<u16>,
+    /// The right view's winner at `x - best`.
+    dr: Vec<i32>,
+}
+
+impl Winners {
+    fn new(w: usize) -> Self {
+        Winners {
+            best: vec![0; w],
+            min: vec![0; w],
+            unique: vec![0; w],
+            minus: vec![0; w],
+            plus: vec![0; w],
+            dr: vec![0; w],
+        }
+    }
+
+    #[inline(always)]
+    fn set(&mut self, x: usize, best: usize, min: u16, unique: bool, minus: u16, plus: u16) {
+        self.best[x] = best as u16;
+        self.min[x] = min;
+        self.unique[x] = unique as u8;
+        self.minus[x] = minus;
+        self.plus[x] = plus;
+    }
 }
 
 /// Per-band scratch buffers.
@@ -117,7 +158,8 @@ struct Band {
     cost: Vec<u8>,
     sum: Vec<u16>,
     volume: Vec<u16>,
-    rr: Vec<u64>,
+    /// The right view's census planes of the current row, each padded by `d` zeros.
+    rr: Vec<u8>,
     /// Path costs of the previous and current row for the three vertical directions.
     prev: [Vec<u8>; 3],
     cur: [Vec<u8>; 3],
@@ -125,7 +167,7 @@ struct Band {
     mincur: [Vec<u8>; 3],
     /// Horizontal path costs of the previous and current pixel.
     h: [Vec<u8>; 2],
-    wta: Vec<Wta>,
+    wta: Winners,
     disp_r: Vec<i32>,
     right_min: Vec<u16>,
     window: Vec<u16>,
@@ -140,10 +182,13 @@ pub struct SgmMatcher {
     d: usize,
     backend: Backend,
     census: Vec<Census>,
-    census_l: Vec<u64>,
-    census_r: Vec<u64>,
+    /// Census byte planes of both views (the right one mirrored), `planes` per row.
+    census_l: Vec<u8>,
+    census_r: Vec<u8>,
     bands: Vec<Band>,
     kind: Vec<u8>,
+    /// Uniqueness thresholds by minimum sum ([`is_unique`]).
+    unique_thr: Vec<u16>,
     /// Worker threads, made once (`threads > 1`).
     pool: Option<rayon::ThreadPool>,
 }
@@ -229,13 +274,13 @@ impl SgmMatcher {
                 } else {
                     Vec::new()
                 },
-                rr: vec![0; width + d + 16],
+                rr: vec![0; params.census.planes() * (width + d)],
                 prev: [path_vec(), path_vec(), path_vec()],
                 cur: [path_vec(), path_vec(), path_vec()],
                 minprev: [vec![0; width + 2], vec![0; width + 2], vec![0; width + 2]],
                 mincur: [vec![0; width + 2], vec![0; width + 2], vec![0; width + 2]],
                 h: [hvec(), hvec()],
-                wta: vec![Wta::default(); width],
+                wta: Winners::new(width),
                 disp_r: vec![0; width],
                 right_min: vec![0x7fff; width + d + 16],
                 window: vec![0; d],
@@ -251,10 +296,22 @@ impl SgmMatcher {
             height,
             d,
             backend,
-            census_l: vec![0; width * height],
-            census_r: vec![0; width * height],
+            census_l: vec![0; params.census.planes() * width * height],
+            census_r: vec![0; params.census.planes() * width * height],
             bands,
             kind: vec![0; width * height],
+            unique_thr: {
+                // Sums are at most paths * (max cost + P2); S * u < min * 100 <=> S < thr.
+                let paths = match params.paths {
+                    Paths::Five => 5,
+                    Paths::Eight => 8,
+                };
+                let smax = paths * (params.census.bits() as u32 + params.p2 as u32);
+                let u = 100 - params.uniqueness.min(99);
+                (0..=smax)
+                    .map(|m| (m * 100).div_ceil(u).min(0x7fff) as u16)
+                    .collect()
+            },
             pool: if threads > 1 {
                 Some(
                     rayon::ThreadPoolBuilder::new()
@@ -313,9 +370,10 @@ impl SgmMatcher {
         // Census of both images, in parallel row chunks.
         {
             let chunk_rows = h.div_ceil(threads);
+            let np = self.params.census.planes();
             let census = &mut self.census;
-            let cl = self.census_l.chunks_mut(chunk_rows * w);
-            let cr = self.census_r.chunks_mut(chunk_rows * w);
+            let cl = self.census_l.chunks_mut(chunk_rows * np * w);
+            let cr = self.census_r.chunks_mut(chunk_rows * np * w);
             let jobs = census
                 .iter_mut()
                 .zip(cl)
@@ -325,8 +383,8 @@ impl SgmMatcher {
                     let r0 = i * chunk_rows;
                     let rows = r0..(r0 + chunk_rows).min(h);
                     move || {
-                        c.transform(left, rows.clone(), ol);
-                        c.transform(right, rows, or);
+                        c.transform(left, rows.clone(), ol, false);
+                        c.transform(right, rows, or, true);
                     }
                 });
             run_jobs(self.pool.as_ref(), jobs);
@@ -337,6 +395,8 @@ impl SgmMatcher {
             w,
             d: self.d,
             params: &self.params,
+            planes: self.params.census.planes(),
+            unique_thr: &self.unique_thr,
             census_l: &self.census_l,
             census_r: &self.census_r,
         };
@@ -403,8 +463,12 @@ struct Ctx<'a> {
     w: usize,
     d: usize,
     params: &'a SgmParams,
-    census_l: &'a [u64],
-    census_r: &'a [u64],
+    /// Census byte planes per pixel.
+    planes: usize,
+    /// Uniqueness threshold by minimum sum.
+    unique_thr: &'a [u16],
+    census_l: &'a [u8],
+    census_r: &'a [u8],
 }
 
 fn run_band(backend: Backend, ctx: &Ctx, band: &mut Band, out: &mut [f32], kind: &mut [u8]) {
@@ -423,7 +487,7 @@ fn run_band(backend: Backend, ctx: &Ctx, band: &mut Band, out: &mut [f32], kind:
 }
 
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
+#[target_feature(enable = "avx2,popcnt")]
 unsafe fn band_avx2(ctx: &Ctx, band: &mut Band, out: &mut [f32], kind: &mut [u8]) {
     band_generic::<super::simd::Avx2>(ctx, band, out, kind)
 }
@@ -438,6 +502,9 @@ fn band_generic<V: Lanes>(ctx: &Ctx, band: &mut Band, out: &mut [f32], kind: &mu
     let rows = band.rows.clone();
     let core = band.core.clone();
     let cmax = p.census.bits() as u8;
+    // Two path costs (each at most max cost + P2) add up in u8 lanes without overflow: pairs
+    // are summed before widening to u16.
+    let narrow = 2 * (p.census.bits() + p.p2 as usize) <= 255;
 
     reset_paths(band, w, d, ds);
     for y in rows.clone() {
@@ -461,6 +528,7 @@ fn band_generic<V: Lanes>(ctx: &Ctx, band: &mut Band, out: &mut [f32], kind: &mu
                 Some(&mut band.h),
                 p.p1,
                 p.p2,
+                narrow,
                 sum,
                 None,
             );
@@ -505,6 +573,7 @@ fn band_generic<V: Lanes>(ctx: &Ctx, band: &mut Band, out: &mut [f32], kind: &mu
                 None,
                 p.p1,
                 p.p2,
+                narrow,
                 &mut band.sum,
                 Some(&band.volume[i..i + w * d]),
             );
@@ -532,7 +601,7 @@ fn band_generic<V: Lanes>(ctx: &Ctx, band: &mut Band, out: &mut [f32], kind: &mu
 }
 
 struct RowScratch<'a> {
-    wta: &'a mut [Wta],
+    wta: &'a mut Winners,
     disp_r: &'a mut [i32],
     right_min: &'a mut [u16],
     window: &'a mut [u16],
@@ -550,25 +619,54 @@ fn reset_paths(band: &mut Band, w: usize, d: usize, ds: usize) {
     }
 }
 
-/// Census Hamming costs of row `y` for every pixel and disparity.
+/// Census Hamming costs of row `y` for every pixel and disparity: per byte plane, the XOR of
+/// the left pixel's byte with a contiguous run of the mirrored right row, bit-counted per byte.
+/// (The default census's 4 planes get a copy with the plane count fixed, fully unrolled.)
 #[inline(always)]
-fn cost_row<V: Lanes>(ctx: &Ctx, y: usize, rr: &mut [u64], cost: &mut [u8], cmax: u8) {
-    let (w, d) = (ctx.w, ctx.d);
-    let cl = &ctx.census_l[y * w..(y + 1) * w];
-    let cr = &ctx.census_r[y * w..(y + 1) * w];
-    for (k, v) in rr[..w].iter_mut().enumerate() {
-        *v = cr[w - 1 - k];
+fn cost_row<V: Lanes>(ctx: &Ctx, y: usize, rr: &mut [u8], cost: &mut [u8], cmax: u8) {
+    match ctx.planes {
+        4 => cost_row_np::<V, 4>(ctx, y, rr, cost, cmax),
+        _ => cost_row_np::<V, 0>(ctx, y, rr, cost, cmax),
     }
-    rr[w..].fill(0);
-    let bl = <V::Bytes as ByteLanes>::LANES;
+}
+
+/// [`cost_row`] for `NP` planes (`NP = 0`: `ctx.planes`).
+#[inline(always)]
+fn cost_row_np<V: Lanes, const NP: usize>(
+    ctx: &Ctx,
+    y: usize,
+    rr: &mut [u8],
+    cost: &mut [u8],
+    cmax: u8,
+) {
+    type B<V> = <V as Lanes>::Bytes;
+    let (w, d) = (ctx.w, ctx.d);
+    let np = if NP == 0 { ctx.planes } else { NP };
+    let rs = w + d;
+    let cl = &ctx.census_l[y * np * w..(y + 1) * np * w];
+    let cr = &ctx.census_r[y * np * w..(y + 1) * np * w];
+    // Each plane's padding (`d` zeros) is never written.
+    for g in 0..np {
+        rr[g * rs..g * rs + w].copy_from_slice(&cr[g * w..(g + 1) * w]);
+    }
+    let bl = <B<V> as ByteLanes>::LANES;
     let nk = d / bl;
+    let r = rr.as_ptr();
     for x in 0..w {
         let base = w - 1 - x;
+        let mut a = [B::<V>::splat(0); 8];
+        for (g, ag) in a.iter_mut().enumerate().take(np) {
+            *ag = B::<V>::splat(cl[g * w + x]);
+        }
         for k in 0..nk {
-            // SAFETY: base + d <= w - 1 + d < rr.len(); cost has w * d entries.
+            // SAFETY: g * rs + base + k * bl + bl <= np * rs = rr.len(); cost has w * d entries.
             unsafe {
-                V::Bytes::hamming(cl[x], rr.as_ptr().add(base + k * bl))
-                    .store(cost.as_mut_ptr().add(x * d + k * bl));
+                let off = base + k * bl;
+                let mut acc = B::<V>::xor_popcnt(a[0], r.add(off));
+                for (g, &ag) in a.iter().enumerate().take(np).skip(1) {
+                    acc = acc.add(B::<V>::xor_popcnt(ag, r.add(g * rs + off)));
+                }
+                acc.store(cost.as_mut_ptr().add(x * d + k * bl));
             }
         }
         // Disparities beyond the image's left edge get the largest cost.
@@ -580,7 +678,9 @@ fn cost_row<V: Lanes>(ctx: &Ctx, y: usize, rr: &mut [u64], cost: &mut [u8], cmax
 
 /// One row of path aggregation: the three directions from the previous row (`prev`, by
 /// predecessor offsets -1, 0, +1 in x) and, when `h` is given, left-to-right and right-to-left.
-/// `sum = init + sum of the path costs` (`init` = 0 when `None`).
+/// `sum = init + sum of the path costs` (`init` = 0 when `None`). `narrow`: two path costs
+/// add up in `u8` without saturating (2 * (max cost + P2) <= 255), so pairs are summed before
+/// they are widened to `u16` (half the widening).
 ///
 /// # Safety
 /// `cost`, `sum` and `init` hold `w * d` values; `prev`/`cur` hold `(w + 2) * (d + 2 * PAD)`;
@@ -599,6 +699,7 @@ unsafe fn pass_row<V: Lanes>(
     h: Option<&mut [Vec<u8>; 2]>,
     p1: u8,
     p2: u8,
+    narrow: bool,
     sum: &mut [u16],
     init: Option<&[u16]>,
 ) {
@@ -658,22 +759,32 @@ unsafe fn pass_row<V: Lanes>(
                     }
                     None => (V::splat(0), V::splat(0)),
                 };
+                let mut lvs = [B::<V>::splat(0); 4];
                 for dir in 0..3 {
                     let pb = pp[dir].add((x + dir) * ds + off);
                     let lv = step(cv, pb, mp[dir], mp2[dir], vp1);
                     lv.store(cp[dir].add((x + 1) * ds + off));
                     mn[dir] = mn[dir].min(lv);
-                    let (a, b) = V::widen(lv);
-                    lo = lo.add(a);
-                    hi = hi.add(b);
+                    lvs[dir] = lv;
                 }
                 if has_h {
                     let lv = step(cv, hp.add(off), hm, hm2, vp1);
                     lv.store(hc.add(off));
                     mn[3] = mn[3].min(lv);
-                    let (a, b) = V::widen(lv);
-                    lo = lo.add(a);
-                    hi = hi.add(b);
+                    lvs[3] = lv;
+                }
+                if narrow {
+                    for pair in [lvs[0].adds(lvs[1]), lvs[2].adds(lvs[3])] {
+                        let (a, b) = V::widen(pair);
+                        lo = lo.add(a);
+                        hi = hi.add(b);
+                    }
+                } else {
+                    for &lv in &lvs[..3 + has_h as usize] {
+                        let (a, b) = V::widen(lv);
+                        lo = lo.add(a);
+                        hi = hi.add(b);
+                    }
                 }
                 lo.store(sp);
                 hi.store(sp.add(l));
@@ -739,7 +850,45 @@ fn finish_row<V: Lanes>(
     } else {
         finish_plain::<V>(ctx, sum, &mut sc);
     }
-    finish_pixels(ctx, &sc, out, kind);
+    finish_pixels(ctx, &mut sc, out, kind);
+}
+
+/// The uniqueness test of one pixel's sums `sp[..d]` with winner `best` and minimum `min`:
+/// every sum beyond `best +- 1` exceeds the minimum by `uniqueness` percent
+/// (`S * (100 - u) >= min * 100`). Counted as the sums below the threshold, which must be
+/// only the winner's and its neighbours'.
+///
+/// # Safety
+/// `sp` valid for `d` reads, `d` a multiple of `V::LANES`, `best < d`.
+#[inline(always)]
+unsafe fn is_unique<V: Lanes>(
+    sp: *const u16,
+    d: usize,
+    best: usize,
+    min: u16,
+    uniqueness: u32,
+    thr_table: &[u16],
+) -> bool {
+    if uniqueness == 0 {
+        return true;
+    }
+    // S * u < min * 100  <=>  S < ceil(min * 100 / u), tabulated (sums stay below 0x7fff).
+    let thr = thr_table[min as usize];
+    let tv = V::splat(thr);
+    let mut below = 0;
+    for k in 0..d / V::LANES {
+        // SAFETY: within `d` values.
+        below += unsafe { V::load(sp.add(k * V::LANES)) }
+            .lt_lanes(tv)
+            .count_ones();
+    }
+    // SAFETY: best - 1 and best + 1 are read only inside 0..d.
+    let near = unsafe {
+        (min < thr) as u32
+            + (best > 0 && *sp.add(best - 1) < thr) as u32
+            + (best + 1 < d && *sp.add(best + 1) < thr) as u32
+    };
+    below / V::LANE_BITS == near
 }
 
 /// [`finish_row`]'s winners with packed sums (`bits` bits of disparity).
@@ -752,7 +901,7 @@ fn finish_packed<V: Lanes>(ctx: &Ctx, sum: &[u16], sc: &mut RowScratch, bits: u3
     let mask = (1u16 << bits) - 1;
     let lr = p.lr_max_diff.is_some();
     let win = &mut *sc.window;
-    win.fill(u16::MAX);
+    win.fill(V::MAX);
     let wp = win.as_mut_ptr();
     let iota = sc.iota.as_ptr();
     let disp_r = &mut *sc.disp_r;
@@ -766,8 +915,8 @@ fn finish_packed<V: Lanes>(ctx: &Ctx, sum: &[u16], sc: &mut RowScratch, bits: u3
             if lr && x >= d {
                 disp_r[x - d] = (V::load(wp.add(d - l)).last() & mask) as i32;
             }
-            let mut mv = V::splat(u16::MAX);
-            let mut prev = V::splat(u16::MAX);
+            let mut mv = V::splat(V::MAX);
+            let mut prev = V::splat(V::MAX);
             for k in 0..nk {
                 let pk = V::load(sp.add(k * l))
                     .shl(bits)
@@ -782,22 +931,15 @@ fn finish_packed<V: Lanes>(ctx: &Ctx, sum: &[u16], sc: &mut RowScratch, bits: u3
             let m = mv.hmin();
             let best = (m & mask) as usize;
             let min = m >> bits;
-            let second = if p.uniqueness > 0 {
-                let mut mv = V::splat(0x7fff);
-                for k in 0..nk {
-                    mv = mv.min(V::load(sp.add(k * l)).exclude_near((k * l) as u16, best as u16));
-                }
-                mv.hmin()
-            } else {
-                u16::MAX
-            };
-            sc.wta[x] = Wta {
-                best: best as u16,
+            let unique = is_unique::<V>(sp, d, best, min, p.uniqueness, ctx.unique_thr);
+            sc.wta.set(
+                x,
+                best,
                 min,
-                second,
-                minus: if best > 0 { *sp.add(best - 1) } else { min },
-                plus: if best + 1 < d { *sp.add(best + 1) } else { min },
-            };
+                unique,
+                if best > 0 { *sp.add(best - 1) } else { min },
+                if best + 1 < d { *sp.add(best + 1) } else { min },
+            );
         }
     }
     if lr {
@@ -832,23 +974,16 @@ fn finish_plain<V: Lanes>(ctx: &Ctx, sum: &[u16], sc: &mut RowScratch) {
                     break;
                 }
             }
-            let second = if p.uniqueness > 0 {
-                let mut mv = V::load(sp).exclude_near(0, best as u16);
-                for k in 1..nk {
-                    mv = mv.min(V::load(sp.add(k * l)).exclude_near((k * l) as u16, best as u16));
-                }
-                mv.hmin()
-            } else {
-                u16::MAX
-            };
+            let unique = is_unique::<V>(sp, d, best, m, p.uniqueness, ctx.unique_thr);
             let saved = [row[best.saturating_sub(1)], m, row[(best + 1).min(d - 1)]];
-            sc.wta[x] = Wta {
-                best: best as u16,
-                min: m,
-                second,
-                minus: if best > 0 { saved[0] } else { m },
-                plus: if best + 1 < d { saved[2] } else { m },
-            };
+            sc.wta.set(
+                x,
+                best,
+                m,
+                unique,
+                if best > 0 { saved[0] } else { m },
+                if best + 1 < d { saved[2] } else { m },
+            );
         }
     }
     // The right view's winners from the same sums: right pixel xr sees S(xr + d, d). A
@@ -910,29 +1045,34 @@ fn finish_plain<V: Lanes>(ctx: &Ctx, sum: &[u16], sc: &mut RowScratch) {
 
 /// [`finish_row`]'s checks and sub-pixel refinement per pixel, from the winners.
 #[inline(always)]
-fn finish_pixels(ctx: &Ctx, sc: &RowScratch, out: &mut [f32], kind: &mut [u8]) {
+fn finish_pixels(ctx: &Ctx, sc: &mut RowScratch, out: &mut [f32], kind: &mut [u8]) {
     let (w, d) = (ctx.w, ctx.d);
     let p = ctx.params;
-    // Branch-free: which check fails depends on the image, not on anything predictable.
+    let wt = &mut *sc.wta;
+    // The right view's winner at each pixel's match (a gather), then branch-free checks over
+    // the arrays, which the compiler vectorises: which check fails depends on the image, not
+    // on anything predictable.
+    let lr = p.lr_max_diff.is_some();
+    let maxdiff = p.lr_max_diff.unwrap_or(0) as i32;
+    if lr {
+        for (x, (dr, &b)) in wt.dr[..w].iter_mut().zip(&wt.best[..w]).enumerate() {
+            *dr = sc.disp_r[x.saturating_sub(b as usize)];
+        }
+    }
+    let (out, kind) = (&mut out[..w], &mut kind[..w]);
+    let (best, min, unique) = (&wt.best[..w], &wt.min[..w], &wt.unique[..w]);
+    let (minus, plus, drs) = (&wt.minus[..w], &wt.plus[..w], &wt.dr[..w]);
     for x in 0..w {
-        let r = sc.wta[x];
-        let b = r.best as usize;
-        let unique = p.uniqueness == 0
-            || (r.second as u32) * (100 - p.uniqueness.min(99)) >= (r.min as u32) * 100;
-        let mismatch = (b > x) | !unique;
-        let occluded = match p.lr_max_diff {
-            Some(maxdiff) => {
-                let dr = sc.disp_r[x.saturating_sub(b)];
-                (dr < 0) | ((dr - b as i32).abs() > maxdiff as i32)
-            }
-            None => false,
-        };
+        let b = best[x] as i32;
+        let mismatch = (b > x as i32) | (unique[x] == 0);
+        let dr = drs[x];
+        let occluded = lr & ((dr < 0) | ((dr - b).abs() > maxdiff));
         // Equiangular (V-shaped) fit: census costs are L1-like, for which a parabola pulls
         // sub-pixel positions towards integers.
-        let (m, a, c) = (r.min as i32, r.minus as i32, r.plus as i32);
+        let (m, a, c) = (min[x] as i32, minus[x] as i32, plus[x] as i32);
         let denom = 2 * (a - m).max(c - m).max(1);
         let frac = ((a - c) as f32 / denom as f32).clamp(-0.5, 0.5);
-        let sub = p.subpixel & (b > 0) & (b + 1 < d);
+        let sub = p.subpixel & (b > 0) & (b + 1 < d as i32);
         let disp = b as f32 + if sub { frac } else { 0.0 };
         out[x] = if mismatch | occluded { INVALID } else { disp };
         kind[x] = if mismatch {
