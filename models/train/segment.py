@@ -4,6 +4,8 @@
 
     python -m models.train.segment train --data /work/data/train --side 128 --max-minutes 35 \
         --out models/build/segment
+    python -m models.train.segment train --data /work/data/train --pseudo /tmp/pseudo \
+        --init models/build/segment/segment.pt --side 96 --lr 3e-4 --max-minutes 10 --out models/build/ft
     python -m models.train.segment eval --model models/build/segment/segment_int8.onnx \
         --data /work/data/test
     python -m models.train.segment export --ckpt models/build/segment/segment.pt \
@@ -12,6 +14,13 @@
 Frames are letterboxed exactly as `crate::segment` does (`letterbox.py`); the loss is binary
 cross-entropy over the content rectangle only (the grey padding is ignored), at the network's
 output stride (the mask box-filtered to the output grid, i.e. a soft target).
+
+Stereo pseudo-labels (`navcam dataset pseudo-label`, `--pseudo DIR`, repeatable): a directory
+with a `manifest.jsonl` (or one whose sub-directories have one) lists left images with a label
+PNG, 255 floor, 0 not floor, 128 unknown. They are mixed into the batches (`--pseudo-share` of
+each) and their unknown pixels are ignored in the loss exactly like the letterbox padding: the
+target of an output cell is the floor share of its *known* pixels, weighted by how much of the
+cell is known.
 
 Appearance randomisation (the check uses another renderer and real photographs): per sample,
 random brightness / contrast / gamma / saturation, hue rotation, per-channel gains (white
@@ -56,6 +65,34 @@ def list_samples(root: Path) -> list[tuple[Path, Path]]:
     return out
 
 
+def list_pseudo(root: Path) -> list[tuple[Path, Path]]:
+    """(left image, pseudo-label) pairs of a `navcam dataset pseudo-label` output directory, or
+    of every sub-directory of `root` that is one; skipped pairs (no label) are left out."""
+    manifests = [root / "manifest.jsonl"] if (root / "manifest.jsonl").exists() else sorted(root.glob("*/manifest.jsonl"))
+    out = []
+    for m in manifests:
+        for line in m.read_text().splitlines():
+            if not line.strip():
+                continue
+            r = json.loads(line)
+            if r.get("label") and r.get("left"):
+                out.append((m.parent / r["left"], m.parent / r["label"]))
+    if not out:
+        raise SystemExit(f"{root}: no pseudo-labelled pairs (manifest.jsonl with left + label)")
+    return out
+
+
+def load_pseudo(pairs):
+    """RGB frames and H x W x 2 masks: channel 0 floor (255 where the label is 255), channel 1
+    known (255 where the label is not 128)."""
+    rgb, mask = [], []
+    for p, f in pairs:
+        rgb.append(cv2.cvtColor(cv2.imread(str(p), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB))
+        lab = cv2.imread(str(f), cv2.IMREAD_GRAYSCALE)
+        mask.append(np.stack([np.where(lab == 255, 255, 0), np.where(lab == 128, 0, 255)], -1).astype(np.uint8))
+    return np.stack(rgb), np.stack(mask)
+
+
 def load_all(pairs, limit: int | None = None, seed: int = 0):
     """RGB frames (N x H x W x 3 uint8) and floor masks (N x H x W uint8)."""
     if limit is not None and limit < len(pairs):
@@ -79,8 +116,9 @@ def _hsv_jitter(img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
 
 
 def augment(img: np.ndarray, mask: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """One randomised copy of (frame, mask); both stay at the frame's size."""
-    h, w = mask.shape
+    """One randomised copy of (frame, mask); both stay at the frame's size (the mask may have a
+    second, "known" channel)."""
+    h, w = mask.shape[:2]
     if rng.random() < 0.5:
         img, mask = img[:, ::-1], mask[:, ::-1]
     if rng.random() < 0.5:
@@ -117,13 +155,24 @@ def augment(img: np.ndarray, mask: np.ndarray, rng: np.random.Generator) -> tupl
 
 def make_batch(rgb, mask, idx, side, grid, rng, aug: bool):
     xs, ys, vs = [], [], []
+    f = side // grid
     for i in idx:
-        im, m = (augment(rgb[i], mask[i], rng) if aug else (rgb[i], mask[i]))
+        src_rgb, src_mask = (rgb, mask) if not isinstance(i, tuple) else i[0]
+        i = i if not isinstance(i, tuple) else i[1]
+        im, m = (augment(src_rgb[i], src_mask[i], rng) if aug else (src_rgb[i], src_mask[i]))
         xs.append(letterbox_u8(im, side))
-        sq, valid = letterbox_mask(m, side)
-        f = side // grid
-        ys.append(sq.reshape(grid, f, grid, f).mean((1, 3)) / 255.0)
-        vs.append(valid.reshape(grid, f, grid, f).mean((1, 3)))
+        if m.ndim == 3:  # pseudo-label: floor and known channels; unknown pixels are ignored
+            sq, valid = letterbox_mask(np.ascontiguousarray(m[..., 0]), side)
+            kn, _ = letterbox_mask(np.ascontiguousarray(m[..., 1]), side)
+            known = kn.astype(np.float32) / 255.0 * valid
+            kc = known.reshape(grid, f, grid, f).mean((1, 3))
+            fc = (sq.astype(np.float32) / 255.0 * valid).reshape(grid, f, grid, f).mean((1, 3))
+            ys.append(np.where(kc > 0, fc / np.maximum(kc, 1e-6), 0.0))
+            vs.append(kc)
+        else:
+            sq, valid = letterbox_mask(m, side)
+            ys.append(sq.reshape(grid, f, grid, f).mean((1, 3)) / 255.0)
+            vs.append(valid.reshape(grid, f, grid, f).mean((1, 3)))
     x = torch.from_numpy(normalise(np.stack(xs)))
     y = torch.from_numpy(np.stack(ys).astype(np.float32))[:, None]
     v = torch.from_numpy(np.stack(vs).astype(np.float32))[:, None]
@@ -170,6 +219,13 @@ def train(args) -> None:
     t0 = time.time()
     rgb, mask = load_all(pairs, args.limit, args.seed)
     print(f"loaded {len(rgb)} samples in {time.time() - t0:.0f}s", flush=True)
+    pseudo_pairs = [q for d in args.pseudo for q in list_pseudo(Path(d))]
+    if pseudo_pairs:
+        prgb, pmask = load_pseudo(pseudo_pairs)
+        known = float((pmask[..., 1] > 0).mean())
+        floor = float((pmask[..., 0] > 0).mean())
+        print(f"loaded {len(prgb)} pseudo-labelled frames from {len(args.pseudo)} dirs: "
+              f"{known:.3f} of their pixels labelled ({floor:.3f} floor)", flush=True)
     perm = rng.permutation(len(rgb))
     n_val = min(200, len(rgb) // 10)
     val_idx, tr_idx = perm[:n_val], perm[n_val:]
@@ -200,7 +256,12 @@ def train(args) -> None:
             lr = args.lr * 0.5 * (1 + np.cos(np.pi * min(frac, 1.0)))
             for g in opt.param_groups:
                 g["lr"] = lr
-            x, y, v = make_batch(rgb, mask, order[b * args.batch : (b + 1) * args.batch], args.side, grid, rng, True)
+            idx = list(order[b * args.batch : (b + 1) * args.batch])
+            if pseudo_pairs:
+                n_p = int(round(args.batch * args.pseudo_share))
+                idx = [((rgb, mask), i) for i in idx[: args.batch - n_p]] + [
+                    ((prgb, pmask), int(j)) for j in rng.integers(0, len(prgb), n_p)]
+            x, y, v = make_batch(rgb, mask, idx, args.side, grid, rng, True)
             z = model.logits(x)
             loss = (F.binary_cross_entropy_with_logits(z, y, reduction="none") * v).sum() / v.sum()
             opt.zero_grad()
@@ -315,6 +376,10 @@ def main() -> None:
     t.add_argument("--limit", type=int, default=None)
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--init", default=None, help="start from this checkpoint (same blocks/skip/width)")
+    t.add_argument("--pseudo", action="append", default=[],
+                   help="a `navcam dataset pseudo-label` output directory (or a parent of several); repeatable")
+    t.add_argument("--pseudo-share", type=float, default=0.5,
+                   help="share of each batch drawn from the pseudo-labelled frames")
     t.add_argument("--threads", type=int, default=1)
     e = sub.add_parser("export")
     e.add_argument("--ckpt", required=True)

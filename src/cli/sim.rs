@@ -86,6 +86,10 @@ struct SessionArgs {
     frames: u64,
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Which walk through the world of `--seed`: another start pose and other camera effects
+    /// in the same world (0: the original walk).
+    #[arg(long, default_value_t = 0)]
+    walk: u64,
     #[arg(long, default_value = "320x240", value_parser = parse_size)]
     size: (u32, u32),
     /// Capture continuously at this rate while moving, instead of once per move.
@@ -217,11 +221,15 @@ fn run_session(a: SessionArgs) -> anyhow::Result<ExitCode> {
     cfg.step_m = a.step;
     cfg.camera_effects = !a.clean;
     cfg.max_frames = Some(a.frames);
+    cfg.walk = a.walk;
     let clock = Arc::new(ManualClock::new());
     let mut src =
         SimSource::new(cfg.clone(), clock.clone()).context("creating the simulated walk")?;
     let mut meta = SessionMeta::new(SourceKind::Sim, cfg.rig.clone());
     meta.description = format!("simulated walk (oracle policy), {}", src.world().describe());
+    if a.walk != 0 {
+        meta.description.push_str(&format!(", walk {}", a.walk));
+    }
     let mut w = SessionWriter::create(&a.out, &meta, Arc::new(MonotonicClock::new()))
         .with_context(|| format!("creating session {}", a.out.display()))?;
     w.jpeg_quality = a.quality.clamp(1, 100);

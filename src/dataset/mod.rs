@@ -27,6 +27,8 @@
 //! the lowest class"), chosen evenly spaced in time so that the kept pairs cover the whole
 //! recording. A class with no pairs at all is reported and does not zero the others.
 
+pub mod pseudo;
+
 use crate::nav::Label;
 use crate::session::{SessionError, SessionReader};
 use serde::Serialize;

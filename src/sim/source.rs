@@ -44,6 +44,9 @@ pub struct SimSourceConfig {
     pub paced: bool,
     /// Stop after this many pairs (`None`: never ends).
     pub max_frames: Option<u64>,
+    /// Which walk through the world: 0 (the default) is the original one; another value
+    /// draws another start pose and other camera effects in the same world.
+    pub walk: u64,
 }
 
 impl SimSourceConfig {
@@ -57,6 +60,7 @@ impl SimSourceConfig {
             camera_effects: true,
             paced: false,
             max_frames: None,
+            walk: 0,
         }
     }
 }
@@ -90,7 +94,7 @@ impl SimSource {
             )));
         }
         let world = World::generate_with(cfg.seed, &cfg.world);
-        let mut rng = Pcg64Mcg::seed_from_u64(mix_seed(cfg.seed, 0x504f_5345));
+        let mut rng = Pcg64Mcg::seed_from_u64(mix_seed(cfg.seed, 0x504f_5345 ^ (cfg.walk << 32)));
         // Start somewhere open, looking down a free stretch of floor when there is one.
         let mut pose = dataset::sample_pose(&world, &mut rng).0;
         for _ in 0..100 {
