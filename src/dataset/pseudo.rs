@@ -1038,8 +1038,8 @@ impl PlaneSweep {
     }
 
     /// ZNCC of every window with the right image warped by `disp(u, v)` (px; NaN or <= 0:
-    /// no warp), rows shifted by `dy`, into score slot `out_index`; returns the sum of the
-    /// finite scores.
+    /// no warp), rows shifted by `dy`, into score slot `out_index`; returns the sum of
+    /// `max(z - 0.5, 0)` over the windows (a soft count of the windows that match).
     fn zncc_with(
         &mut self,
         disp: impl Fn(usize, usize) -> f32,
@@ -1088,8 +1088,10 @@ impl PlaneSweep {
             } else {
                 f32::NAN
             };
-            if z.is_finite() {
-                total += z as f64;
+            // A soft inlier count: windows that match well, whatever the rest does (walls and
+            // obstacles would otherwise pull the plane towards themselves).
+            if z.is_finite() && z > 0.5 {
+                total += (z - 0.5) as f64;
             }
             if let Some(k) = out_index {
                 self.score[k * w * h + i] = z;
