@@ -13,23 +13,39 @@
 //!
 //! A pixel is labelled only when every signal agrees ([`PseudoParams`] holds the thresholds):
 //!
-//! 1. **The frame's plane fit is confident**: a real RANSAC fit (not the rig's nominal
-//!    fallback), supported by enough of the matched pixels below the horizon, with camera
-//!    height, pitch and roll close to the rig's. Otherwise the whole frame is skipped
-//!    ([`Skip`]).
-//! 2. **The disparity is a real match**: it passed SGM's uniqueness and left-right checks and
-//!    was not hole-filled or removed as a speckle.
-//! 3. **The image is textured there**: the mean gradient in a small window is above a floor;
-//!    flat areas match poorly even when they pass the checks.
-//! 4. **The disparity is unambiguous about the plane**: floor when it lies within a tight band
-//!    of the plane's disparity *and* the height it implies is within a few centimetres; not
-//!    floor when it is clearly above the plane (higher than an obstacle threshold and several
-//!    disparity-noise sigmas), or when it is a real match above the horizon. Points *below* the
-//!    plane (reflections in glossy floors, mismatches) stay unknown.
-//! 5. **Away from the other class**: a label is kept only when (almost) no pixel of the
-//!    opposite class lies within `border_px` (the eroded border between classes, where
-//!    disparity edges are least reliable) and enough of its window shares its class (isolated
-//!    specks go).
+//! 1. **A confident floor plane.** The plane is found photometrically: the right image is
+//!    warped onto the left through candidate floor planes (the rig's height, pitch searched
+//!    within `max_pitch_change_deg` of the rig's) and the pair's vertical misalignment (up to
+//!    `max_misalign_px`), and the plane under which the most windows match (zero-mean
+//!    normalised cross-correlation, ZNCC, of horizontal gradients) wins. Height and pitch are
+//!    nearly interchangeable over the few rows of visible floor, so only the pitch is searched.
+//!    A frame is skipped ([`Skip`]) when too little of it matches through the best plane or the
+//!    best pitch is at the edge of the search. The stereo stage's own RANSAC fit is recorded
+//!    beside it ([`SgmPlane`]).
+//! 2. **Floor votes** need *both* signals: a real SGM match (uniqueness and left-right checks
+//!    passed, not hole-filled, textured) whose disparity is within `floor_band_px` of the
+//!    plane's and implies a height within `floor_max_height_m`, at a range where the height is
+//!    known to `max_height_sigma_m`; *and* the window matching through the plane (ZNCC at least
+//!    `zncc_floor_min`, best within `sweep_band_px` of the plane's disparity and clearly better
+//!    than 1 px off it). Points *below* the plane (reflections in glossy floors, mismatches)
+//!    get no vote.
+//! 3. **Not-floor votes**: a real SGM match clearly above the plane (obstacle height, disparity
+//!    step and several noise sigmas) or above the horizon, that the window confirms (ZNCC at
+//!    the SGM disparity high and well above the ZNCC through the plane).
+//! 4. **Footprints**: every match clearly above the plane marks its floor cell on a
+//!    robot-frame grid; floor near a marked cell is not labelled floor (the floor under tables
+//!    and chairs and at the foot of obstacles is not drivable in the ground truth).
+//! 5. **Window consensus** (`vote_radius`): a class wins a pixel when its window holds enough
+//!    votes, nearly all of them for that class; with `fill_gaps` unvoted pixels inside such a
+//!    window take its class. Texture-less areas have no votes and stay unknown.
+//! 6. **Eroded borders**: a label is dropped when the other class won a pixel within
+//!    `border_px`.
+//!
+//! **What it gives on the simulator** (`models/README.md`, "Stereo pseudo-labels"): confident
+//! not-floor labels ~99 % precise, but almost no floor labels: the simulator's floors carry
+//! little texture under its camera noise, so neither SGM (floor disparity off by > 0.5 px on
+//! most floor pixels) nor the plane check confirms them. On a well-textured rendered floor
+//! (`tests/pseudo_label.rs`) both classes come out >= 99 % precise.
 //!
 //! [`label_session`] runs it over a whole session directory and writes, per pair that passes,
 //! `OUT/SEQ.pseudo.png` with a copy of the left image beside it (`OUT/SEQ.left.jpg|png`, bytes
@@ -87,8 +103,8 @@ pub struct PseudoParams {
     pub sweep_radius: usize,
     /// Least standard deviation of the horizontal gradient in a window for it to be scored.
     pub min_gradient_std: f64,
-    /// The plane is searched photometrically around the rig's nominal one within the frame
-    /// check's height and pitch limits, `plane_steps` steps each side (then refined).
+    /// The plane's pitch is searched in `plane_steps` steps each side of the rig's (then
+    /// refined in quarter steps).
     pub plane_steps: usize,
     pub sweep_step_px: f64,
     pub sweep_steps: usize,
@@ -138,12 +154,9 @@ pub struct PseudoParams {
     pub min_scored: f64,
     /// ... and least share of those that match through the plane.
     pub min_plane_support: f64,
-    /// Frame check: greatest relative deviation of the fitted camera height from the rig's.
-    pub max_height_change: f64,
-    /// Frame check: greatest deviation of the fitted pitch from the rig's (degrees).
+    /// The pitch search: at most this far from the rig's (degrees); a best pitch at the edge
+    /// skips the frame.
     pub max_pitch_change_deg: f64,
-    /// Frame check: greatest roll (degrees).
-    pub max_roll_deg: f64,
 }
 
 impl Default for PseudoParams {
@@ -187,9 +200,7 @@ impl Default for PseudoParams {
             border_px: 2,
             min_scored: 0.1,
             min_plane_support: 0.02,
-            max_height_change: 0.10,
             max_pitch_change_deg: 4.0,
-            max_roll_deg: 5.0,
         }
     }
 }
@@ -245,9 +256,7 @@ impl PseudoParams {
             "border_px" => self.border_px = n(value).ok_or_else(bad)?,
             "min_scored" => self.min_scored = f(value).ok_or_else(bad)?,
             "min_plane_support" => self.min_plane_support = f(value).ok_or_else(bad)?,
-            "max_height_change" => self.max_height_change = f(value).ok_or_else(bad)?,
             "max_pitch_change_deg" => self.max_pitch_change_deg = f(value).ok_or_else(bad)?,
-            "max_roll_deg" => self.max_roll_deg = f(value).ok_or_else(bad)?,
             _ => {
                 return Err(PseudoError::BadParam(format!(
                     "unknown pseudo-label parameter {key:?}"
