@@ -89,8 +89,8 @@ fn params_are_set_by_name_and_bad_ones_are_refused() {
 #[test]
 fn cli_pseudo_labels_a_committed_session_and_its_labels_are_scored() {
     let session = common::data("sessions/sim-walk-furnished");
-    let out = std::env::temp_dir().join(format!("navcam-pseudo-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&out);
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("pseudo");
     let o = Command::new(env!("CARGO_BIN_EXE_navcam"))
         .args(["dataset", "pseudo-label", "--session"])
         .arg(&session)
@@ -124,5 +124,4 @@ fn cli_pseudo_labels_a_committed_session_and_its_labels_are_scored() {
         assert!(r["plane"]["height_m"].as_f64().unwrap() > 0.8);
     }
     assert!(out.join("summary.json").exists());
-    let _ = std::fs::remove_dir_all(&out);
 }

@@ -191,3 +191,31 @@ fn bad_arguments_are_reported() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("at least 1"));
 }
+
+#[test]
+fn session_walks_differ_within_one_world() {
+    let tmp = tempfile::tempdir().unwrap();
+    let base = tmp.path();
+    let mut firsts = Vec::new();
+    let mut descriptions = Vec::new();
+    for walk in ["0", "1", "2"] {
+        let out = base.join(walk);
+        let o = out.to_str().unwrap();
+        navcam(&[
+            "sim", "session", "--out", o, "--frames", "1", "--seed", "7", "--walk", walk,
+        ]);
+        let r = SessionReader::open(&out).unwrap();
+        firsts.push(r.frames()[0].truth.as_ref().unwrap().pose.unwrap());
+        descriptions.push(r.meta().description.clone());
+    }
+    // Same world (its description up to the walk number), different start poses.
+    let world = |d: &str| d.split(", walk").next().unwrap().to_string();
+    assert_eq!(world(&descriptions[0]), world(&descriptions[1]));
+    assert_eq!(world(&descriptions[0]), world(&descriptions[2]));
+    assert!(descriptions[1].ends_with(", walk 1"));
+    for (i, a) in firsts.iter().enumerate() {
+        for b in &firsts[i + 1..] {
+            assert!((a.x - b.x).abs() + (a.y - b.y).abs() > 1e-6, "{firsts:?}");
+        }
+    }
+}
