@@ -124,6 +124,9 @@ pub struct PseudoParams {
     pub zncc_other_margin: f64,
     /// Floor vote: the best offset of the plane sweep within this (px).
     pub sweep_band_px: f64,
+    /// Floor votes need the SGM disparity on the plane too (otherwise the plane check alone
+    /// decides, which labels more of a noisy floor, less precisely).
+    pub floor_needs_stereo: bool,
     /// Radius of the voting window (stereo px).
     pub vote_radius: usize,
     /// A class can win a pixel when its window holds at least `min_votes` votes (and that
@@ -186,6 +189,7 @@ impl Default for PseudoParams {
             zncc_other_min: 0.8,
             zncc_other_margin: 0.2,
             sweep_band_px: 0.25,
+            floor_needs_stereo: true,
             vote_radius: 3,
             min_votes: 5,
             min_support: 0.0,
@@ -253,6 +257,7 @@ impl PseudoParams {
             "footprint_radius_cells" => self.footprint_radius_cells = n(value).ok_or_else(bad)?,
             "footprint_range_m" => self.footprint_range_m = f(value).ok_or_else(bad)?,
             "fill_gaps" => self.fill_gaps = value.parse().map_err(|_| bad())?,
+            "floor_needs_stereo" => self.floor_needs_stereo = value.parse().map_err(|_| bad())?,
             "border_px" => self.border_px = n(value).ok_or_else(bad)?,
             "min_scored" => self.min_scored = f(value).ok_or_else(bad)?,
             "min_plane_support" => self.min_plane_support = f(value).ok_or_else(bad)?,
@@ -292,7 +297,7 @@ pub struct PlaneQuality {
     pub scored_fraction: f64,
     /// Vertical shift of the right image's rows that matched best (px).
     pub misalign_px: f64,
-    /// RMS of the best disparity offset from the plane over the floor votes (px).
+    /// RMS of the floor votes' disparity offset from the plane (px).
     pub floor_rms_px: f64,
     /// The stereo stage's own RANSAC fit, for comparison.
     pub sgm: SgmPlane,
@@ -768,11 +773,11 @@ impl PseudoLabeler {
                 };
                 // Floor: the stereo disparity is on the plane and the window matches through
                 // the plane, best near offset 0 and clearly better than 1 px off it.
-                let floor_vote = matched
-                    && df > 0.0
-                    && r.abs() <= p.floor_band_px
-                    && hgt.abs() <= p.floor_max_height_m
-                    && fit.height_sigma(df, d, p.sigma_d) <= p.max_height_sigma_m
+                let stereo_agrees =
+                    matched && r.abs() <= p.floor_band_px && hgt.abs() <= p.floor_max_height_m;
+                let floor_vote = df > 0.0
+                    && (stereo_agrees || !p.floor_needs_stereo)
+                    && fit.height_sigma(df, df, p.sigma_d) <= p.max_height_sigma_m
                     && sweep_ok
                     && z0 as f64 >= p.zncc_floor_min
                     && best_off.abs() <= p.sweep_band_px
@@ -813,8 +818,11 @@ impl PseudoLabeler {
                         }
                     }
                 }
+                // The floor vote's offset from the plane: the stereo one where it agrees,
+                // else the plane check's.
+                let off = if stereo_agrees { r } else { best_off };
                 let c = if floor_vote {
-                    rss += r * r;
+                    rss += off * off;
                     nf += 1;
                     FLOOR
                 } else if other_vote {
@@ -824,7 +832,7 @@ impl PseudoLabeler {
                 };
                 self.vote.data_mut()[i] = c;
                 self.valid.data_mut()[i] = (c != UNKNOWN) as u8;
-                self.resid[i] = if floor_vote { r } else { 0.0 };
+                self.resid[i] = if floor_vote { off } else { 0.0 };
             }
         }
         plane.floor_rms_px = if nf > 0 {
