@@ -26,6 +26,9 @@
 //! non-empty class has (the thesis: "we limit the number of images used per class to that of
 //! the lowest class"), chosen evenly spaced in time so that the kept pairs cover the whole
 //! recording. A class with no pairs at all is reported and does not zero the others.
+//!
+//! [`pseudo`]: stereo pseudo-labels of recorded sessions for the floor segmenter
+//! (`navcam dataset pseudo-label`).
 
 pub mod pseudo;
 
