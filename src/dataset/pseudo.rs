@@ -1310,6 +1310,7 @@ pub struct SessionSummary {
     /// all pixels of those pairs; skipped pairs count in `coverage_all_pairs`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub truth: Option<TruthScore>,
+    /// Labelled share of the pixels of all pairs, skipped ones included.
     pub coverage_all_pairs: f64,
     /// Problems tolerated while reading the session (torn last line, ...).
     pub read_issues: Vec<String>,
