@@ -278,6 +278,18 @@ pub fn resample_region_rgb(src: &Rgb, region: (usize, usize, usize, usize), dst:
     }
 }
 
+/// 2x2 box average of `src` into `dst` (half its size; `src` must be at least twice `dst` in
+/// each direction), rounded to nearest.
+pub fn halve(src: &Gray, dst: &mut Gray) {
+    for y in 0..dst.height() {
+        let (a, b) = (src.row(2 * y), src.row(2 * y + 1));
+        for (x, d) in dst.row_mut(y).iter_mut().enumerate() {
+            let s = a[2 * x] as u16 + a[2 * x + 1] as u16 + b[2 * x] as u16 + b[2 * x + 1] as u16;
+            *d = ((s + 2) / 4) as u8;
+        }
+    }
+}
+
 /// Resizes the whole of `src` into `dst`'s size (box filter; see [`resample_region_rgb`]).
 pub fn resize_rgb(src: &Rgb, dst: &mut Rgb) {
     resample_region_rgb(src, (0, 0, src.width, src.height), dst);
@@ -320,6 +332,15 @@ mod tests {
         assert_eq!(centre_square(320, 240), (40, 0, 240));
         assert_eq!(centre_square(240, 320), (0, 40, 240));
         assert_eq!(centre_square(100, 100), (0, 0, 100));
+    }
+
+    #[test]
+    fn halve_averages_2x2_blocks_rounding_to_nearest() {
+        // Blocks (1, 2, 3, 4) -> 2.5 -> 3; (0, 0, 0, 1) -> 0.25 -> 0; (255 x 4) -> 255.
+        let src = Gray::from_vec(6, 2, vec![1, 2, 0, 0, 255, 255, 3, 4, 0, 1, 255, 255]).unwrap();
+        let mut dst = Gray::new(3, 1);
+        halve(&src, &mut dst);
+        assert_eq!(dst.data(), &[3, 0, 255]);
     }
 
     #[test]

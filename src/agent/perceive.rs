@@ -11,7 +11,7 @@
 use crate::calib::Rectifier;
 use crate::classify::{Classifier, Probabilities};
 use crate::decide::{Perception, StereoView};
-use crate::image::{FloatMap, Gray, Rgb, rgb_to_gray};
+use crate::image::{FloatMap, Gray, Rgb, halve, rgb_to_gray};
 use crate::memory::{BoundaryFinder, MemoryParams};
 use crate::rig::Rig;
 use crate::source::StereoFrame;
@@ -449,17 +449,6 @@ impl Perceiver {
     /// Share of pixels stereo matched in the last frame.
     pub fn matched_fraction(&self) -> f32 {
         self.matched_fraction
-    }
-}
-
-/// 2x2 box average of `src` into `dst` (half its size).
-fn halve(src: &Gray, dst: &mut Gray) {
-    for y in 0..dst.height() {
-        let (a, b) = (src.row(2 * y), src.row(2 * y + 1));
-        for (x, d) in dst.row_mut(y).iter_mut().enumerate() {
-            let s = a[2 * x] as u16 + a[2 * x + 1] as u16 + b[2 * x] as u16 + b[2 * x + 1] as u16;
-            *d = ((s + 2) / 4) as u8;
-        }
     }
 }
 

@@ -53,7 +53,7 @@
 //! plane fit, and, for simulated sessions, precision against the ground-truth floor mask).
 
 use crate::calib::{CalibError, Rectifier};
-use crate::image::{FloatMap, Gray, Rgb, rgb_to_gray};
+use crate::image::{FloatMap, Gray, Rgb, halve, rgb_to_gray};
 use crate::rig::Rig;
 use crate::session::{SessionError, SessionReader, decode_rgb_into};
 use crate::stereo::StereoError;
@@ -1162,17 +1162,6 @@ fn integrate(img: &Gray, value: u8, t: &mut [u32]) {
         for (u, &x) in img.row(v).iter().enumerate() {
             row += (x == value) as u32;
             t[(v + 1) * w1 + u + 1] = t[v * w1 + u + 1] + row;
-        }
-    }
-}
-
-/// 2x2 box downsampling of `src` into `dst` (`dst` is half of `src`, rounded down).
-fn halve(src: &Gray, dst: &mut Gray) {
-    for y in 0..dst.height() {
-        let (a, b) = (src.row(2 * y), src.row(2 * y + 1));
-        for (x, d) in dst.row_mut(y).iter_mut().enumerate() {
-            let s = a[2 * x] as u16 + a[2 * x + 1] as u16 + b[2 * x] as u16 + b[2 * x + 1] as u16;
-            *d = ((s + 2) / 4) as u8;
         }
     }
 }
