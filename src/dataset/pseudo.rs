@@ -162,10 +162,21 @@ pub struct PseudoParams {
     pub max_pitch_change_deg: f64,
 }
 
+/// The stereo stage with the dense 9x7 census window: labelling runs offline, so it takes the
+/// denser (slower, Middlebury bad-2.0 8.55 % against 9.66 %) window over the agent's
+/// checkerboard-sampled default. With the sampled one, the committed `sim-walk-furnished`
+/// session's labels fell from 94.3 % to 92.7 % precision (both with no floor pixel: see
+/// models/README.md, "Stereo pseudo-labels").
+fn dense_census_stereo() -> PipelineConfig {
+    let mut c = PipelineConfig::default();
+    c.matcher.sgm.census = crate::stereo::census::CensusWindow::W9X7;
+    c
+}
+
 impl Default for PseudoParams {
     fn default() -> Self {
         PseudoParams {
-            stereo: PipelineConfig::default(),
+            stereo: dense_census_stereo(),
             scale: 1,
             floor_band_px: 0.5,
             floor_max_height_m: 0.04,
