@@ -4,12 +4,14 @@
 
 #[path = "stereo_common/mod.rs"]
 mod common;
+// How to start the binary (through `NAVCAM_BIN_RUNNER` under qemu).
+#[path = "common/mod.rs"]
+mod bin;
 
 use navcam::dataset::pseudo::{FLOOR, OTHER, PseudoLabeler, PseudoParams, TruthCounts, UNKNOWN};
 use navcam::image::{Gray, Rgb, gray_to_rgb};
 use navcam::rig::Rig;
 use std::path::Path;
-use std::process::Command;
 
 fn rgb(g: &Gray) -> Rgb {
     let mut out = Rgb::default();
@@ -91,7 +93,7 @@ fn cli_pseudo_labels_a_committed_session_and_its_labels_are_scored() {
     let session = common::data("sessions/sim-walk-furnished");
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("pseudo");
-    let o = Command::new(env!("CARGO_BIN_EXE_navcam"))
+    let o = bin::navcam()
         .args(["dataset", "pseudo-label", "--session"])
         .arg(&session)
         .arg("--out")
