@@ -7,6 +7,12 @@
 //! f(theta), then: the share of frames stereo calls usable, the median |f_stereo - f_true| over
 //! usable frames and headings, and how often the nearest obstacle in the path (true f(0) below
 //! 1.5 m) is overestimated by more than 0.2 m. The issue's targets: median <= 0.15 m, never.
+//!
+//! Both of the pipeline's free distances are scored: `free_space`, which ends where the floor
+//! is not seen (what the decision stage limits a step to), and `clear_space`, which ends only at
+//! a seen obstacle (the simulator's definition of f(theta), and what stereo stops for). The first
+//! never overestimates but is short wherever the floor is too plain to match; the second is
+//! close to the truth but cannot see a blank wall.
 
 use navcam::rig::Rig;
 use navcam::stereo::pipeline::{PipelineConfig, StereoPipeline};
@@ -32,7 +38,9 @@ fn main() {
     let rig = Rig::default();
     let mut pipe = StereoPipeline::new(&rig, PipelineConfig::default()).unwrap();
     let (mut errs, mut frames, mut unusable, mut near, mut over) = (Vec::new(), 0, 0, 0, 0);
+    let (mut errs_seen, mut over_seen) = (Vec::new(), 0);
     let mut worst_over = f32::NEG_INFINITY;
+    let mut worst_over_seen = f32::NEG_INFINITY;
     for dir in &dirs {
         let text = std::fs::read_to_string(dir.join("frames.jsonl")).unwrap();
         for line in text.lines().filter(|l| !l.trim().is_empty()) {
@@ -70,13 +78,20 @@ fn main() {
                 continue;
             }
             let f = out.free_space;
+            let seen = out.clear_space;
             errs.extend(f.iter().zip(&truth).map(|(a, b)| (a - b).abs()));
+            errs_seen.extend(seen.iter().zip(&truth).map(|(a, b)| (a - b).abs()));
             if truth[3] < 1.5 {
                 near += 1;
                 let est = f[3].min(out.nearest_obstacle_m.unwrap_or(f32::INFINITY));
                 worst_over = worst_over.max(est - truth[3]);
                 if est > truth[3] + 0.2 {
                     over += 1;
+                }
+                let est = seen[3].min(out.nearest_seen_m.unwrap_or(f32::INFINITY));
+                worst_over_seen = worst_over_seen.max(est - truth[3]);
+                if est > truth[3] + 0.2 {
+                    over_seen += 1;
                 }
             }
             let r2 = |v: &[f32]| {
@@ -86,8 +101,9 @@ fn main() {
                     .join(" ")
             };
             println!(
-                "{name:<32} stereo [{}] truth [{}] matched {:.2}",
+                "{name:<32} stereo [{}] seen [{}] truth [{}] matched {:.2}",
                 r2(&f),
+                r2(&seen),
                 r2(&truth),
                 out.matched_fraction
             );
@@ -98,15 +114,29 @@ fn main() {
         return;
     }
     errs.sort_by(f32::total_cmp);
+    errs_seen.sort_by(f32::total_cmp);
     let median = errs.get(errs.len() / 2).copied().unwrap_or(f32::NAN);
+    let median_seen = errs_seen
+        .get(errs_seen.len() / 2)
+        .copied()
+        .unwrap_or(f32::NAN);
     println!(
-        "{frames} frames, {unusable} unusable; median |f_stereo - f_true| {median:.3} m over {} heading values; \
-         path obstacle within 1.5 m: {near} frames, overestimated by > 0.2 m in {over} (worst {worst_over:+.2} m)",
+        "{frames} frames, {unusable} unusable, {} heading values; path obstacle within 1.5 m in {near} frames",
         errs.len()
+    );
+    println!(
+        "  evidence-limited f (free only where floor is seen):  median |f - f_true| {median:.3} m; \
+         path obstacle overestimated by > 0.2 m in {over} (worst {worst_over:+.2} m)"
+    );
+    println!(
+        "  seen-obstacle f (the simulator's definition):       median |f - f_true| {median_seen:.3} m; \
+         path obstacle overestimated by > 0.2 m in {over_seen} (worst {worst_over_seen:+.2} m)"
     );
     println!(
         "{}",
         serde_json::json!({"frames": frames, "unusable": unusable, "median_abs_err_m": median,
-            "near_frames": near, "near_overestimated": over, "worst_overestimate_m": worst_over})
+            "near_frames": near, "near_overestimated": over, "worst_overestimate_m": worst_over,
+            "seen_median_abs_err_m": median_seen, "seen_near_overestimated": over_seen,
+            "seen_worst_overestimate_m": worst_over_seen})
     );
 }
