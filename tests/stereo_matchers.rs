@@ -244,3 +244,60 @@ fn bad_sizes_and_parameters_are_errors() {
     assert!(StereoMatcher::new(64, 48, c).is_err());
     assert!(StereoMatcher::new(1, 48, MatcherConfig::default()).is_err());
 }
+
+#[test]
+fn sgm_searches_only_the_disparities_asked_for() {
+    // A wall at 9 px and a box at 40 px; 36 disparities asked for (the matcher's vectors hold
+    // 64): the box lies beyond the range and must not be matched at its true disparity.
+    let (w, h) = (320, 240);
+    let in_box = |x: usize, y: usize| (120..220).contains(&x) && (70..170).contains(&y);
+    let layers = [
+        common::Layer {
+            region: Box::new(|_, _| true),
+            disp: 9,
+            seed: 7,
+        },
+        common::Layer {
+            region: Box::new(in_box),
+            disp: 40,
+            seed: 8,
+        },
+    ];
+    let (l, r, gt) = common::layered_pair(w, h, &layers);
+    for (asked, box_matched) in [(36, false), (48, true)] {
+        let mut config = MatcherConfig::new(Method::Sgm, asked, 1);
+        config.fill = false;
+        config.speckle_size = 0;
+        let (d, _) = run(config, &l, &r);
+        let mut max = f32::NEG_INFINITY;
+        let (mut nbox, mut okbox, mut nwall, mut okwall) = (0, 0, 0, 0);
+        for y in 4..h - 4 {
+            for x in 60..w - 4 {
+                let v = d.get(x, y);
+                if v.is_finite() {
+                    max = max.max(v);
+                }
+                let ok = (v - gt.get(x, y)).abs() <= 1.0;
+                if (126..214).contains(&x) && (76..164).contains(&y) {
+                    nbox += 1;
+                    okbox += ok as usize;
+                } else if !((100..240).contains(&x) && (50..190).contains(&y)) {
+                    nwall += 1;
+                    okwall += ok as usize;
+                }
+            }
+        }
+        let (fb, fw) = (okbox as f64 / nbox as f64, okwall as f64 / nwall as f64);
+        println!("asked {asked}: max disparity {max}, box {fb:.3}, wall {fw:.3}");
+        assert!(
+            max < asked as f32,
+            "asked {asked}, got a disparity of {max}"
+        );
+        assert!(fw >= 0.97, "asked {asked}: wall matched {fw}");
+        if box_matched {
+            assert!(fb >= 0.97, "asked {asked}: box matched {fb}");
+        } else {
+            assert!(fb == 0.0, "asked {asked}: box at 40 px matched {fb}");
+        }
+    }
+}

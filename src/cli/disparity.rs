@@ -27,7 +27,7 @@ pub struct Args {
     /// Matcher: sgm (semi-global, default) or sad (the thesis's block matcher).
     #[arg(long, default_value = "sgm")]
     method: Method,
-    /// Number of disparities searched (0..N; SGM rounds up to a multiple of 16).
+    /// Number of disparities searched (0..N-1).
     #[arg(long, default_value_t = 64)]
     max_disp: usize,
     /// Output disparity map (Middlebury PFM; inf = no disparity).

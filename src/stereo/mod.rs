@@ -73,7 +73,7 @@ impl std::str::FromStr for Method {
 #[derive(Clone, Debug, PartialEq)]
 pub struct MatcherConfig {
     pub method: Method,
-    /// Disparities searched, `0..num_disp` (SGM rounds it up to a multiple of 16).
+    /// Disparities searched, `0..num_disp` (SGM works in vectors of 32 disparities and masks the ones beyond).
     pub num_disp: usize,
     pub sgm: sgm::SgmParams,
     pub sad: sad::SadParams,

@@ -333,7 +333,7 @@ impl SgmMatcher {
 
     /// Disparities searched (`num_disp` rounded up to a multiple of 32).
     pub fn num_disp(&self) -> usize {
-        self.d
+        self.params.num_disp
     }
 
     /// The vector backend in use.
@@ -394,6 +394,7 @@ impl SgmMatcher {
         let ctx = Ctx {
             w,
             d: self.d,
+            nd: self.params.num_disp,
             params: &self.params,
             planes: self.params.census.planes(),
             unique_thr: &self.unique_thr,
@@ -461,7 +462,9 @@ fn set_sentinels(v: &mut [u8], width: usize, d: usize, ds: usize) {
 
 struct Ctx<'a> {
     w: usize,
+    /// Disparities per pixel vector (a multiple of 32) and, of those, the ones searched.
     d: usize,
+    nd: usize,
     params: &'a SgmParams,
     /// Census byte planes per pixel.
     planes: usize,
@@ -669,9 +672,11 @@ fn cost_row_np<V: Lanes, const NP: usize>(
                 acc.store(cost.as_mut_ptr().add(x * d + k * bl));
             }
         }
-        // Disparities beyond the image's left edge get the largest cost.
-        if x + 1 < d {
-            cost[x * d + x + 1..(x + 1) * d].fill(cmax);
+        // Disparities beyond the image's left edge, and the vector's padding beyond the
+        // disparities searched, get the largest cost.
+        let lim = (x + 1).min(ctx.nd);
+        if lim < d {
+            cost[x * d + lim..(x + 1) * d].fill(cmax);
         }
     }
 }
@@ -1047,6 +1052,7 @@ fn finish_plain<V: Lanes>(ctx: &Ctx, sum: &[u16], sc: &mut RowScratch) {
 #[inline(always)]
 fn finish_pixels(ctx: &Ctx, sc: &mut RowScratch, out: &mut [f32], kind: &mut [u8]) {
     let (w, d) = (ctx.w, ctx.d);
+    let nd = ctx.nd as i32;
     let p = ctx.params;
     let wt = &mut *sc.wta;
     // The right view's winner at each pixel's match (a gather), then branch-free checks over
@@ -1064,7 +1070,7 @@ fn finish_pixels(ctx: &Ctx, sc: &mut RowScratch, out: &mut [f32], kind: &mut [u8
     let (minus, plus, drs) = (&wt.minus[..w], &wt.plus[..w], &wt.dr[..w]);
     for x in 0..w {
         let b = best[x] as i32;
-        let mismatch = (b > x as i32) | (unique[x] == 0);
+        let mismatch = (b > x as i32) | (b >= nd) | (unique[x] == 0);
         let dr = drs[x];
         let occluded = lr & ((dr < 0) | ((dr - b).abs() > maxdiff));
         // Equiangular (V-shaped) fit: census costs are L1-like, for which a parabola pulls
