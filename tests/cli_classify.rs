@@ -161,9 +161,109 @@ fn eval_rejects_unknown_pipelines_and_missing_masks() {
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("0007") && err.contains("floor mask"), "{err}");
-    // The default pipeline, the agent, needs the right image beside the left one.
-    let out = navcam(&["eval", "--data", dir.path().to_str().unwrap()]);
+    // The agent needs the right image beside the left one.
+    let out = navcam(&[
+        "eval",
+        "--data",
+        dir.path().to_str().unwrap(),
+        "--pipeline",
+        "agent",
+    ]);
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("0007") && err.contains("right image"), "{err}");
+}
+
+/// The last stdout line of a successful `navcam eval` as JSON, and its stderr.
+fn eval_json(out: &std::process::Output) -> (serde_json::Value, String) {
+    let err = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(out.status.success(), "{err}");
+    let text = String::from_utf8_lossy(&out.stdout).into_owned();
+    (
+        serde_json::from_str(text.lines().last().unwrap()).unwrap(),
+        err,
+    )
+}
+
+#[test]
+fn eval_chooses_the_pipeline_by_the_data_and_finds_the_models_from_anywhere() {
+    // The held-out simulator masks of tests/data/classify/sim, once as *.floor.png (scored with
+    // --pipeline mask-gt from the source tree) and once as plain PNGs (the thesis's layout),
+    // scored with no --pipeline and no --model from another working directory: the same
+    // pipeline and model must be chosen, and give the same figures.
+    let sim = data("classify/sim");
+    let repo = env!("CARGO_MANIFEST_DIR");
+    let out = common::navcam()
+        .current_dir(repo)
+        .args([
+            "eval",
+            "--data",
+            sim.to_str().unwrap(),
+            "--pipeline",
+            "mask-gt",
+        ])
+        .output()
+        .unwrap();
+    let (want, _) = eval_json(&out);
+    let dir = tempfile::tempdir().unwrap();
+    let mut n = 0;
+    for label in ["Left", "Straight", "Right", "Blocked"] {
+        std::fs::create_dir(dir.path().join(label)).unwrap();
+        for e in std::fs::read_dir(sim.join(label)).unwrap().flatten() {
+            let name = e
+                .file_name()
+                .to_string_lossy()
+                .replace(".floor.png", ".png");
+            std::fs::copy(e.path(), dir.path().join(label).join(name)).unwrap();
+            n += 1;
+        }
+    }
+    let out = common::navcam()
+        .current_dir(dir.path())
+        .args(["eval", "--data", "."])
+        .output()
+        .unwrap();
+    let (got, err) = eval_json(&out);
+    assert!(err.contains("pipeline mask-gt"), "{err}");
+    assert_eq!(got["n"], n as u64);
+    assert_eq!(got["confusion"], want["confusion"], "{err}");
+
+    // A plain photograph: the monocular pipeline (segmenter, then classifier) is chosen, and
+    // mask-gt refuses it by name instead of classifying a photo as a mask.
+    let photos = tempfile::tempdir().unwrap();
+    std::fs::create_dir(photos.path().join("Straight")).unwrap();
+    let photo = photos.path().join("Straight/0001.jpg");
+    std::fs::copy(format!("{repo}/data/demo-walk/left/000000.jpg"), &photo).unwrap();
+    let out = common::navcam()
+        .current_dir(photos.path())
+        .args(["eval", "--data", "."])
+        .output()
+        .unwrap();
+    let (got, err) = eval_json(&out);
+    assert!(err.contains("pipeline seg"), "{err}");
+    assert_eq!(got["n"], 1);
+    let out = navcam(&[
+        "eval",
+        "--data",
+        photos.path().to_str().unwrap(),
+        "--pipeline",
+        "mask-gt",
+    ]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("0001.jpg") && err.contains("not a floor mask"),
+        "{err}"
+    );
+    // The agent needs pairs: the error says which pipelines read plain images.
+    let out = navcam(&[
+        "eval",
+        "--data",
+        photos.path().to_str().unwrap(),
+        "--pipeline",
+        "agent",
+    ]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("plain image") && err.contains("seg"), "{err}");
 }

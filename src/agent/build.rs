@@ -47,6 +47,7 @@ pub enum Models {
 
 /// Loads the classifier named by the config (`None` if absent and tolerated).
 pub fn load_classifier(path: &Path, models: Models) -> Result<Option<Classifier>, BuildError> {
+    let path = &crate::nn::locate(path);
     if !path.exists() {
         return match models {
             Models::Required => Err(BuildError::ClassifierMissing(path.to_path_buf())),
@@ -69,6 +70,7 @@ pub fn load_classifier(path: &Path, models: Models) -> Result<Option<Classifier>
 
 /// Loads the floor segmenter named by the config, if its file exists.
 pub fn load_segmenter(path: &Path) -> Result<Option<Box<dyn FloorSegmenter>>, BuildError> {
+    let path = &crate::nn::locate(path);
     if !path.exists() {
         return Ok(None);
     }

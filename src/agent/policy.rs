@@ -127,12 +127,7 @@ impl Pipeline for AgentPipeline {
         Some(format!("{:?}: {}{probs}", d.action, d.reason))
     }
     fn predict(&mut self, sample: &Sample) -> Result<Probabilities, EvalError> {
-        let missing = |what: &'static str| EvalError::MissingPart {
-            id: sample.id.clone(),
-            label: sample.label,
-            what,
-            pipeline: "agent",
-        };
+        let missing = |what: &'static str| EvalError::missing(sample, what, "agent");
         let lp = sample
             .left
             .as_ref()

@@ -2,7 +2,8 @@
 //! [--confusion-png P]`: scores a pipeline
 //! on labelled class folders. Prints accuracy, recall per class and the confusion matrix, writes
 //! the matrix as a PNG on request, and ends with one JSON line (`accuracy`, `per_class_recall`,
-//! `confusion`, `n`).
+//! `confusion`, `n`). Without `--pipeline`, the first sample decides: stereo pairs get the agent,
+//! floor masks (`*.floor.png` or plain black-and-white images) `mask-gt`, photographs `seg`.
 
 use anyhow::Context;
 use navcam::config::Config;
@@ -23,9 +24,11 @@ pub struct Args {
     /// classifier on each sample's ground-truth floor mask (*.floor.png). `seg`: the segmenter,
     /// then the classifier. The thesis's image CNNs: `disp-jet`, `disp-gray` (navcam's SGM
     /// disparity of the pair as a JET / grey image), `rgb` (the left image), `branched` (both),
-    /// `transfer` (pretrained EfficientNet-Lite0 layers on the left image).
-    #[arg(long, default_value = "agent", value_parser = parse_pipeline)]
-    pipeline: PipelineKind,
+    /// `transfer` (pretrained EfficientNet-Lite0 layers on the left image). Left out, it is
+    /// chosen by the data: `agent` for stereo pairs, `mask-gt` for floor masks (`*.floor.png`, or
+    /// plain images that are black and white), `seg` for plain photographs.
+    #[arg(long, value_parser = parse_pipeline)]
+    pipeline: Option<PipelineKind>,
     /// The direction classifier's model (default: the config's [models] classifier); for the
     /// image-CNN pipelines, their model (default: models/cnn_NAME_int8.onnx).
     #[arg(long)]
@@ -48,13 +51,46 @@ fn parse_pipeline(s: &str) -> Result<PipelineKind, String> {
     s.parse().map_err(|e: eval::EvalError| e.to_string())
 }
 
+/// The pipeline for data given without `--pipeline`, judged by the first sample, and why.
+fn choose_pipeline(samples: &[eval::Sample]) -> anyhow::Result<(PipelineKind, &'static str)> {
+    let Some(s) = samples.first() else {
+        return Ok((PipelineKind::Agent, "the default"));
+    };
+    if s.left.is_some() && s.right.is_some() {
+        return Ok((PipelineKind::Agent, "the samples are stereo pairs"));
+    }
+    if s.floor.is_some() {
+        return Ok((
+            PipelineKind::MaskGt,
+            "the samples are floor masks (*.floor.png)",
+        ));
+    }
+    if let Some(p) = s.left_image() {
+        let img =
+            navcam::imageio::read_gray(p).with_context(|| format!("reading {}", p.display()))?;
+        if s.left.is_none() && eval::dataset::is_mask(&img) {
+            return Ok((
+                PipelineKind::MaskGt,
+                "the samples are black-and-white floor masks",
+            ));
+        }
+        return Ok((PipelineKind::Seg, "the samples are single photographs"));
+    }
+    Ok((PipelineKind::Agent, "the default"))
+}
+
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let samples = eval::read_class_folders(&args.data)?;
+    let (kind, why) = match args.pipeline {
+        Some(k) => (k, "as asked"),
+        None => choose_pipeline(&samples)?,
+    };
+    let pipeline_kind = kind;
     let agent = match &args.config {
         Some(p) => Config::load(p)?,
         None => Config::default(),
     };
-    let cnn = args.pipeline.cnn_input().is_some();
+    let cnn = pipeline_kind.cnn_input().is_some();
     let config = PipelineConfig {
         cnn_model: if cnn { args.model.clone() } else { None },
         classifier_model: args
@@ -68,14 +104,14 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             .unwrap_or_else(|| agent.models.segmenter.clone()),
         agent,
     };
-    let mut pipeline = eval::build(args.pipeline, &config)
-        .with_context(|| format!("building pipeline {}", args.pipeline))?;
+    let mut pipeline = eval::build(pipeline_kind, &config)
+        .with_context(|| format!("building pipeline {pipeline_kind}"))?;
     eprintln!(
-        "navcam eval: {} samples from {}, pipeline {} ({})",
+        "navcam eval: {} samples from {}, pipeline {} ({}; {why})",
         samples.len(),
         args.data.display(),
-        args.pipeline,
-        args.pipeline.describe()
+        pipeline_kind,
+        pipeline_kind.describe()
     );
     let verbose = args.verbose;
     let c = eval::evaluate(pipeline.as_mut(), &samples, |s, p, predicted, why| {
@@ -86,7 +122,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             }
         }
     })?;
-    let summary = Summary::new(args.pipeline.name(), &c);
+    let summary = Summary::new(pipeline_kind.name(), &c);
     let acc = c.accuracy().unwrap_or(0.0);
     println!("accuracy {:.2} % ({} samples)", acc * 100.0, c.n());
     for l in Label::ALL {
@@ -107,7 +143,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     if let Some(png) = &args.confusion_png {
         let title = format!(
             "{}: accuracy {:.2} %, n = {}",
-            args.pipeline,
+            pipeline_kind,
             acc * 100.0,
             c.n()
         );

@@ -41,6 +41,31 @@ impl Sample {
     }
 }
 
+impl Sample {
+    /// The camera image a monocular pipeline reads: `*.left.*`, else the plain image.
+    pub fn left_image(&self) -> Option<&PathBuf> {
+        self.left.as_ref().or(self.image.as_ref())
+    }
+
+    /// The floor mask `mask-gt` reads: `*.floor.png`, else the plain image (checked to be a
+    /// mask when it is read, [`is_mask`]).
+    pub fn mask_image(&self) -> Option<&PathBuf> {
+        self.floor.as_ref().or(self.image.as_ref())
+    }
+}
+
+/// Whether a grey image looks like a binary floor mask: at least 95 % of its pixels are black
+/// or white (within 16 grey levels; JPEG and resampling blur the edges).
+pub fn is_mask(img: &crate::image::Gray) -> bool {
+    let n = img.data().len();
+    let binary = img
+        .data()
+        .iter()
+        .filter(|&&v| !(16..=239).contains(&v))
+        .count();
+    n > 0 && binary * 100 >= n * 95
+}
+
 /// Which part of a sample a file name is, and its stem.
 fn classify_name(name: &str) -> Option<(&str, &'static str)> {
     const PARTS: [(&str, &str); 7] = [

@@ -38,12 +38,14 @@ pub enum EvalError {
         #[source]
         source: std::io::Error,
     },
-    #[error("sample {id} ({label}) has no {what}, which pipeline {pipeline} needs")]
+    #[error("sample {id} ({label}) has no {what}, which pipeline {pipeline} needs{hint}")]
     MissingPart {
         id: String,
         label: Label,
         what: &'static str,
         pipeline: &'static str,
+        /// What to do instead (empty when nothing better is known).
+        hint: &'static str,
     },
     #[error(transparent)]
     Image(#[from] ImageIoError),
@@ -286,19 +288,16 @@ impl Pipeline for ImageCnn {
 
     fn predict(&mut self, sample: &Sample) -> Result<Probabilities, EvalError> {
         let pipeline = self.kind.name();
-        let missing = |what| EvalError::MissingPart {
-            id: sample.id.clone(),
-            label: sample.label,
-            what,
-            pipeline,
+        let missing = |what| EvalError::missing(sample, what, pipeline);
+        let stereo = self.cnn.kind().needs_disparity();
+        // A plain image stands for the left image of the monocular networks; a pair needs both.
+        let left = if stereo {
+            sample.left.as_ref()
+        } else {
+            sample.left_image()
         };
-        let left = read_rgb(
-            sample
-                .left
-                .as_ref()
-                .ok_or_else(|| missing("left image (*.left.png)"))?,
-        )?;
-        let right = if self.cnn.kind().needs_disparity() {
+        let left = read_rgb(left.ok_or_else(|| missing("left image (*.left.png)"))?)?;
+        let right = if stereo {
             Some(read_rgb(
                 sample
                     .right
@@ -318,6 +317,25 @@ impl Pipeline for ImageCnn {
                 },
                 e => e.into(),
             })
+    }
+}
+
+impl EvalError {
+    /// `sample` lacks `what`, which `pipeline` needs; a sample made of one plain image gets a
+    /// hint at the pipelines that read plain images.
+    pub fn missing(sample: &Sample, what: &'static str, pipeline: &'static str) -> EvalError {
+        EvalError::MissingPart {
+            id: sample.id.clone(),
+            label: sample.label,
+            what,
+            pipeline,
+            hint: if sample.image.is_some() {
+                " (it is a plain image: use --pipeline mask-gt for floor masks, or seg, rgb or \
+                 transfer for photographs; leave --pipeline out to choose by the data)"
+            } else {
+                ""
+            },
+        }
     }
 }
 
@@ -351,12 +369,9 @@ impl Pipeline for Seg {
     }
 
     fn predict(&mut self, sample: &Sample) -> Result<Probabilities, EvalError> {
-        let path = sample.left.as_ref().ok_or(EvalError::MissingPart {
-            id: sample.id.clone(),
-            label: sample.label,
-            what: "left image (*.left.png)",
-            pipeline: "seg",
-        })?;
+        let path = sample
+            .left_image()
+            .ok_or_else(|| EvalError::missing(sample, "left image (*.left.png)", "seg"))?;
         let rgb = read_rgb(path)?;
         self.segmenter.segment(&rgb, &mut self.mask)?;
         Ok(self.classifier.classify(&self.mask)?)
@@ -387,13 +402,20 @@ impl Pipeline for MaskGt {
     }
 
     fn predict(&mut self, sample: &Sample) -> Result<Probabilities, EvalError> {
-        let path = sample.floor.as_ref().ok_or(EvalError::MissingPart {
-            id: sample.id.clone(),
-            label: sample.label,
-            what: "floor mask (*.floor.png)",
-            pipeline: "mask-gt",
-        })?;
+        let path = sample
+            .mask_image()
+            .ok_or_else(|| EvalError::missing(sample, "floor mask (*.floor.png)", "mask-gt"))?;
         let mask = read_gray(path)?;
+        if sample.floor.is_none() && !dataset::is_mask(&mask) {
+            return Err(EvalError::Sample {
+                id: sample.id.clone(),
+                reason: format!(
+                    "{} is not a floor mask (under 95 % of its pixels are black or white), \
+                     which pipeline mask-gt needs; for photographs use --pipeline seg",
+                    path.display()
+                ),
+            });
+        }
         self.classify(&mask)
     }
 }

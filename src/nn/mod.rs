@@ -119,6 +119,32 @@ impl std::fmt::Debug for Net {
     }
 }
 
+/// Where a model file named by a relative path is: the path itself when it exists from the
+/// working directory (or is absolute), else the first existing one of the same relative path
+/// under the executable's directory and its two parents (`/opt/navcam/bin/navcam` finds
+/// `/opt/navcam/models/..`, `target/release/navcam` the source tree's `models/..`) and under the
+/// source tree navcam was built from. When none exists, the path as given (errors name it).
+pub fn locate(path: &Path) -> PathBuf {
+    if path.is_absolute() || path.exists() {
+        return path.to_owned();
+    }
+    let exe_dirs = std::env::current_exe()
+        .ok()
+        .and_then(|e| e.parent().map(Path::to_owned))
+        .into_iter()
+        .flat_map(|d| {
+            d.ancestors()
+                .take(3)
+                .map(Path::to_owned)
+                .collect::<Vec<_>>()
+        });
+    exe_dirs
+        .chain(std::iter::once(PathBuf::from(env!("CARGO_MANIFEST_DIR"))))
+        .map(|d| d.join(path))
+        .find(|p| p.exists())
+        .unwrap_or_else(|| path.to_owned())
+}
+
 fn fmt_inference_fact(f: &InferenceFact) -> String {
     format!("{f:?}")
 }
@@ -131,6 +157,7 @@ impl Net {
         input_shape: &[usize],
         output_shape: &[usize],
     ) -> Result<Net, NnError> {
+        let path = &locate(path);
         let bytes = std::fs::read(path).map_err(|error| NnError::Io {
             path: path.to_owned(),
             error,

@@ -229,6 +229,7 @@ impl Segmenter {
     /// A model that declares another square input `1x3xSxS` (S a multiple of 4, for instance
     /// a smaller 96x96 variant) is loaded at that side, with output grid `S / 4`.
     pub fn load(path: &Path) -> Result<Segmenter, SegmentError> {
+        let path = &crate::nn::locate(path);
         let bytes = std::fs::read(path).map_err(|error| NnError::Io {
             path: path.to_owned(),
             error,
@@ -239,6 +240,7 @@ impl Segmenter {
 
     /// As [`Segmenter::load`], with the input side fixed by the caller.
     pub fn load_sized(path: &Path, side: usize) -> Result<Segmenter, SegmentError> {
+        let path = &crate::nn::locate(path);
         let bytes = std::fs::read(path).map_err(|error| NnError::Io {
             path: path.to_owned(),
             error,
