@@ -189,3 +189,71 @@ fn bad_input_gives_clear_errors() {
     ]);
     assert!(e.contains("--paths"), "{e}");
 }
+
+#[test]
+fn free_space_per_heading_on_a_simulated_pair_with_its_rig() {
+    // A committed simulator frame with a wall 0.92 m ahead (truth f(theta) in frames.jsonl:
+    // 0.92 0.88 0.89 0.92 0.90 0.88 2.00 for -30..30 deg).
+    let s = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/data/sessions/sim-walk-doorway");
+    let dir = tempfile::tempdir().unwrap();
+    let run = |rig: &std::path::Path| {
+        navcam()
+            .args(["disparity", "--left"])
+            .arg(s.join("left/000005.jpg"))
+            .arg("--right")
+            .arg(s.join("right/000005.jpg"))
+            .arg("--out")
+            .arg(dir.path().join("d.pfm"))
+            .arg("--free-space")
+            .arg("--rig")
+            .arg(rig)
+            .output()
+            .unwrap()
+    };
+    let out = run(&s.join("session.toml"));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let f = &j["free_space"];
+    let get = |k: &str| -> Vec<f64> {
+        f[k].as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect()
+    };
+    let (free, seen) = (get("free_m"), get("seen_free_m"));
+    assert_eq!(
+        get("headings_deg"),
+        [-30.0, -20.0, -10.0, 0.0, 10.0, 20.0, 30.0]
+    );
+    // Free space that must be seen never exceeds free space up to a seen obstacle.
+    assert!(
+        free.iter().zip(&seen).all(|(a, b)| a <= b),
+        "{free:?} {seen:?}"
+    );
+    // The wall ahead: seen, and not placed farther than it is.
+    let nearest = f["nearest_obstacle_m"].as_f64().unwrap();
+    assert!(
+        (0.7..=0.92 + 0.2).contains(&nearest),
+        "nearest obstacle {nearest}"
+    );
+    assert!((seen[3] - 0.92).abs() <= 0.15, "straight ahead {}", seen[3]);
+    assert!(!f["floor"]["fallback"].is_null());
+    // A rig of another size than the images is refused by name.
+    let wrong = dir.path().join("rig.toml");
+    std::fs::write(
+        &wrong,
+        "[rig]\nwidth = 640\nheight = 480\nbaseline_m = 0.05\nheight_m = 0.95\npitch_deg = 25.0\n\
+         [rig.intrinsics]\nfx = 543.0\nfy = 543.0\ncx = 319.5\ncy = 239.5\n",
+    )
+    .unwrap();
+    let out = run(&wrong);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("640x480") && err.contains("320x240"), "{err}");
+}

@@ -1,13 +1,19 @@
 //! `navcam disparity`: disparity of one stereo pair, written as Middlebury PFM (and optionally
-//! as a colour PNG), with the matcher's timing over repeated runs printed as one JSON line.
+//! as a colour PNG), with the matcher's timing over repeated runs printed as one JSON line; with
+//! `--free-space`, also the floor fit, the free distance per heading f(theta) and the nearest
+//! obstacle in the path (the rig from `--rig`, else the default rig at the image size).
 
 use anyhow::{Context, bail};
 use navcam::calib::{Rectifier, RectifyOptions, StereoCalibration};
 use navcam::clock::{Clock, MonotonicClock};
 use navcam::image::{FloatMap, Gray, Rgb};
 use navcam::imageio::{read_gray, write_pfm, write_rgb};
+use navcam::nav::HEADINGS_DEG;
+use navcam::rig::Rig;
 use navcam::sim::render::thread_cpu_ns;
 use navcam::stereo::colormap::{ColorMap, render_disparity};
+use navcam::stereo::floor::{FloorFitter, FloorParams};
+use navcam::stereo::freespace::{FreeSpaceEstimator, FreeSpaceParams};
 use navcam::stereo::sgm::Paths;
 use navcam::stereo::{MatcherConfig, Method, StereoMatcher};
 use std::path::PathBuf;
@@ -51,6 +57,70 @@ pub struct Args {
     /// Leave invalid pixels as inf instead of filling holes.
     #[arg(long)]
     no_fill: bool,
+    /// Also fit the floor and report the free distance per heading (-30..30 deg, the
+    /// simulator's definition of f(theta)) and the nearest obstacle in the path, as `free_space`
+    /// in the JSON line.
+    #[arg(long)]
+    free_space: bool,
+    /// For --free-space: a TOML file with the rig's `[rig]` table (a recorded session's
+    /// session.toml has one); default: the product's rig scaled to the image size.
+    #[arg(long)]
+    rig: Option<PathBuf>,
+}
+
+/// A file holding a `[rig]` table.
+#[derive(serde::Deserialize)]
+struct RigFile {
+    rig: Rig,
+}
+
+/// The free-space part of the report: floor fit, f(theta) and the nearest obstacle, computed
+/// from `disp` (really matched pixels: `kinds[i] == 0`) as the agent's stereo stage does.
+fn free_space_report(
+    rig_file: Option<&PathBuf>,
+    disp: &FloatMap,
+    kinds: &[u8],
+) -> anyhow::Result<serde_json::Value> {
+    let (w, h) = disp.size();
+    let rig = match rig_file {
+        Some(p) => {
+            let text =
+                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            toml::from_str::<RigFile>(&text)
+                .with_context(|| format!("{}: no valid [rig] table", p.display()))?
+                .rig
+        }
+        None => Rig::default().scaled_to(w as u32, h as u32),
+    };
+    if (rig.width as usize, rig.height as usize) != (w, h) {
+        bail!(
+            "the rig is {}x{} but the images are {w}x{h}",
+            rig.width,
+            rig.height
+        );
+    }
+    let fit = FloorFitter::new(&rig, FloorParams::default()).fit(disp, kinds);
+    let mut est = FreeSpaceEstimator::new(&rig, FreeSpaceParams::default());
+    let (free, nearest) = est.compute_masked(disp, Some(kinds), &fit);
+    let (seen, nearest_seen) = est.seen_obstacles();
+    // Centimetres are what the estimate resolves (2 cm bins).
+    let cm = |v: f32| (v as f64 * 1000.0).round() / 1000.0;
+    let (free, seen) = (free.map(cm), seen.map(cm));
+    let (nearest, nearest_seen) = (nearest.map(cm), nearest_seen.map(cm));
+    Ok(serde_json::json!({
+        "headings_deg": HEADINGS_DEG,
+        "free_m": free,
+        "nearest_obstacle_m": nearest,
+        "seen_free_m": seen,
+        "nearest_seen_m": nearest_seen,
+        "visible_from_m": est.visible_from_m(),
+        "floor": {
+            "height_m": fit.height_m,
+            "pitch_deg": fit.pitch_deg,
+            "roll_deg": fit.roll_deg,
+            "fallback": fit.fallback,
+        },
+    }))
 }
 
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
@@ -108,7 +178,16 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     }
     let valid = disp.data().iter().filter(|v| v.is_finite()).count();
     let n = (w * h) as f64;
-    let report = serde_json::json!({
+    let free = if args.free_space {
+        Some(free_space_report(
+            args.rig.as_ref(),
+            &disp,
+            matcher.kinds(),
+        )?)
+    } else {
+        None
+    };
+    let mut report = serde_json::json!({
         "method": match args.method { Method::Sgm => "sgm", Method::Sad => "sad" },
         "width": w,
         "height": h,
@@ -124,6 +203,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         "out": args.out.display().to_string(),
         "png": args.png.as_ref().map(|p| p.display().to_string()),
     });
+    if let Some(f) = free {
+        report["free_space"] = f;
+    }
     println!("{report}");
     Ok(ExitCode::SUCCESS)
 }
