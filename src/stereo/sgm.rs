@@ -31,9 +31,9 @@
 //! frame, 7.8 ms with `--no-fill`. `perf record` over 300 runs splits it: the matcher's bands
 //! (costs, aggregation, winners) 68.5 %, speckle removal 12.2 % and hole filling 14.2 %
 //! ([`super::post`]), the census 3.2 %. Within a band, path aggregation takes ~45 %, the winner
-//! step ~25 % and the costs ~17 % (measured by the stage). The aggregation is close to the machine's vector
-//! throughput for 5 paths x 64 disparities; dropping a path (4 paths) was tried and gave
-//! obstacle overestimates beyond 0.2 m on the simulator sessions.
+//! step ~25 % and the costs ~17 % (measured by the stage). The aggregation is close to the
+//! machine's vector throughput for 5 paths x 64 disparities; dropping a path (4 paths) was
+//! tried and gave obstacle overestimates beyond 0.2 m on the simulator sessions.
 //!
 //! Threads: rows are split into bands processed in parallel (a rayon pool made once). A band also
 //! runs `BAND_MARGIN` rows above (and, for 8 paths, below) its own, so the vertical paths enter it
