@@ -29,6 +29,10 @@ pub struct SpeckleFilter {
     height: usize,
     /// Run of each pixel of the previous and the current row (`NO_RUN` where invalid).
     label: [Vec<u32>; 2],
+    /// Per pixel of the current row: 1 where valid, where a run starts, where one ends.
+    valid: Vec<u8>,
+    starts: Vec<u8>,
+    ends: Vec<u8>,
     /// Per run: union-find parent, region size (valid at roots), first pixel and length.
     parent: Vec<u32>,
     size: Vec<u32>,
@@ -46,11 +50,13 @@ impl SpeckleFilter {
             width,
             height,
             label: [vec![NO_RUN; width], vec![NO_RUN; width]],
+            valid: vec![0; width],
+            starts: vec![0; width],
+            ends: vec![0; width],
             parent: vec![0; n],
             size: vec![0; n],
-            // One more: the scratch slot.
-            start: vec![0; n + 1],
-            len: vec![0; n + 1],
+            start: vec![0; n],
+            len: vec![0; n],
         }
     }
 
@@ -78,31 +84,60 @@ impl SpeckleFilter {
             return 0;
         }
         let (w, h) = (self.width, self.height);
+        if w == 0 || h == 0 {
+            return 0;
+        }
         let data = disp.data_mut();
-        // Scratch slot for the branch-free writes of pixels that start no run.
-        let scratch = w * h;
         let mut runs = 0u32;
         for y in 0..h {
             let row = &data[y * w..(y + 1) * w];
             let [prev, cur] = &mut self.label;
-            // Runs of this row: a valid pixel starts one unless it continues its left
-            // neighbour's. Branch-free: ids are a running count of starts, and a run's first
-            // and last pixels are written to the slot of its id (others to the scratch slot).
+            // Runs of this row, without a branch per pixel. First which pixels are valid and
+            // which start a run (a valid pixel not continuing its left neighbour's), in a loop
+            // the compiler vectorises ...
+            let (valid, starts) = (&mut self.valid[..w], &mut self.starts[..w]);
+            for ((va, st), (&v, &l)) in valid[1..]
+                .iter_mut()
+                .zip(&mut starts[1..])
+                .zip(row[1..].iter().zip(&row[..w - 1]))
+            {
+                let ok = v.is_finite();
+                *va = ok as u8;
+                // `&`, not `&&`: no branches.
+                *st = (ok & !(l.is_finite() & ((v - l).abs() <= max_diff))) as u8;
+            }
+            valid[0] = row[0].is_finite() as u8;
+            starts[0] = valid[0];
+            // ... where runs end (the next pixel starts another run or is invalid) ...
+            let ends = &mut self.ends[..w];
+            for (e, ((&va, &st_next), &va_next)) in ends
+                .iter_mut()
+                .zip(valid.iter().zip(&starts[1..]).zip(&valid[1..]))
+            {
+                *e = va & (st_next | (va_next ^ 1));
+            }
+            ends[w - 1] = valid[w - 1];
+            // ... then the ids, a running count of starts ...
             let first = runs;
             let mut id = runs.wrapping_sub(1);
-            let mut left_valid = false;
-            let mut left = 0f32;
-            for (x, &v) in row.iter().enumerate() {
-                let valid = v.is_finite();
-                let starts = valid & !(left_valid & ((v - left).abs() <= max_diff));
-                id = id.wrapping_add(starts as u32);
-                cur[x] = if valid { id } else { NO_RUN };
-                let p = (y * w + x) as u32;
-                self.start[if starts { id as usize } else { scratch }] = p;
-                self.len[if valid { id as usize } else { scratch }] = p;
-                (left_valid, left) = (valid, v);
+            for ((c, &va), &st) in cur.iter_mut().zip(valid.iter()).zip(starts.iter()) {
+                id = id.wrapping_add(st as u32);
+                *c = if va != 0 { id } else { NO_RUN };
             }
             runs = id.wrapping_add(1);
+            // ... and each run's first and last pixel: the k-th start and the k-th end of the
+            // row belong to run `first + k`.
+            let base = (y * w) as u32;
+            let mut k = first as usize;
+            for_each_one(starts, |x| {
+                self.start[k] = base + x as u32;
+                k += 1;
+            });
+            let mut k = first as usize;
+            for_each_one(ends, |x| {
+                self.len[k] = base + x as u32;
+                k += 1;
+            });
             for r in first as usize..runs as usize {
                 // `len` holds the last pixel so far.
                 let l = self.len[r] - self.start[r] + 1;
@@ -174,6 +209,26 @@ impl SpeckleFilter {
             }
         }
         removed
+    }
+}
+
+/// Calls `f(i)` for every `i` with `flags[i] == 1` (flags are 0 or 1), in order, eight flags
+/// at a time: no branch per flag.
+#[inline(always)]
+fn for_each_one(flags: &[u8], mut f: impl FnMut(usize)) {
+    let mut chunks = flags.chunks_exact(8);
+    for (c, bytes) in chunks.by_ref().enumerate() {
+        let mut m = u64::from_le_bytes(bytes.try_into().expect("8 bytes"));
+        while m != 0 {
+            f(c * 8 + (m.trailing_zeros() / 8) as usize);
+            m &= m - 1;
+        }
+    }
+    let done = flags.len() - chunks.remainder().len();
+    for (i, &b) in chunks.remainder().iter().enumerate() {
+        if b != 0 {
+            f(done + i);
+        }
     }
 }
 

@@ -27,10 +27,10 @@
 //!
 //! Speed (320x240, 64 disparities, 5 paths, one thread, AMD EPYC Zen 1 at 2 GHz, where a
 //! 256-bit operation costs two 128-bit micro-ops, so AVX2 and SSE2 aggregate about equally
-//! fast): `navcam disparity --repeat 50` on a quiet machine takes 9.1 ms of thread CPU per
-//! frame, 7.8 ms with `--no-fill`. `perf record` over 300 runs splits it: the matcher's bands
-//! (costs, aggregation, winners) 68.5 %, speckle removal 12.2 % and hole filling 14.2 %
-//! ([`super::post`]), the census 3.2 %. Within a band, path aggregation takes ~45 %, the winner
+//! fast): `navcam disparity --repeat 100` on a quiet machine takes 8.9 ms of thread CPU per
+//! frame, 7.6 ms with `--no-fill`. `perf record` over 300 runs splits it: the matcher's bands
+//! (costs, aggregation, winners) 71.9 %, hole filling 15.1 % and speckle removal 7.8 %
+//! ([`super::post`]), the census 3.3 %. Within a band, path aggregation takes ~45 %, the winner
 //! step ~25 % and the costs ~17 % (measured by the stage). The aggregation is close to the
 //! machine's vector throughput for 5 paths x 64 disparities; dropping a path (4 paths) was
 //! tried and gave obstacle overestimates beyond 0.2 m on the simulator sessions.
