@@ -9,6 +9,13 @@ fn navcam(args: &[&str]) -> std::process::Output {
     common::navcam().args(args).output().expect("navcam runs")
 }
 
+/// Runs `navcam` with `args`, which must fail, and returns its stderr.
+fn failing(args: &[&str]) -> String {
+    let out = navcam(args);
+    assert!(!out.status.success(), "navcam {args:?} succeeded");
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
 fn model() -> String {
     data("models/classifier_standin_int8.onnx")
         .display()
@@ -132,15 +139,14 @@ fn eval_scores_class_folders_and_draws_the_matrix() {
 #[test]
 fn eval_rejects_unknown_pipelines_and_missing_masks() {
     let standin = data("classify/standin");
-    let out = navcam(&[
+    let err = failing(&[
         "eval",
         "--data",
         standin.to_str().unwrap(),
         "--pipeline",
         "psp",
     ]);
-    assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("mask-gt"));
+    assert!(err.contains("mask-gt"));
     // Class folders holding only left images: mask-gt names the sample without a mask.
     let dir = tempfile::tempdir().unwrap();
     std::fs::create_dir(dir.path().join("Left")).unwrap();
@@ -149,28 +155,20 @@ fn eval_rejects_unknown_pipelines_and_missing_masks() {
         dir.path().join("Left/0007.left.png"),
     )
     .unwrap();
-    let out = navcam(&[
+    let left_only = dir.path().to_str().unwrap();
+    let model = model();
+    let err = failing(&[
         "eval",
         "--data",
-        dir.path().to_str().unwrap(),
+        left_only,
         "--pipeline",
         "mask-gt",
         "--model",
-        &model(),
+        &model,
     ]);
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("0007") && err.contains("floor mask"), "{err}");
     // The agent needs the right image beside the left one.
-    let out = navcam(&[
-        "eval",
-        "--data",
-        dir.path().to_str().unwrap(),
-        "--pipeline",
-        "agent",
-    ]);
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
+    let err = failing(&["eval", "--data", left_only, "--pipeline", "agent"]);
     assert!(err.contains("0007") && err.contains("right image"), "{err}");
 }
 
@@ -242,28 +240,13 @@ fn eval_chooses_the_pipeline_by_the_data_and_finds_the_models_from_anywhere() {
     let (got, err) = eval_json(&out);
     assert!(err.contains("pipeline seg"), "{err}");
     assert_eq!(got["n"], 1);
-    let out = navcam(&[
-        "eval",
-        "--data",
-        photos.path().to_str().unwrap(),
-        "--pipeline",
-        "mask-gt",
-    ]);
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
+    let photos_dir = photos.path().to_str().unwrap();
+    let err = failing(&["eval", "--data", photos_dir, "--pipeline", "mask-gt"]);
     assert!(
         err.contains("0001.jpg") && err.contains("not a floor mask"),
         "{err}"
     );
     // The agent needs pairs: the error says which pipelines read plain images.
-    let out = navcam(&[
-        "eval",
-        "--data",
-        photos.path().to_str().unwrap(),
-        "--pipeline",
-        "agent",
-    ]);
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
+    let err = failing(&["eval", "--data", photos_dir, "--pipeline", "agent"]);
     assert!(err.contains("plain image") && err.contains("seg"), "{err}");
 }

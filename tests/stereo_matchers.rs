@@ -92,24 +92,37 @@ fn slanted_floor_has_its_known_disparity() {
     }
 }
 
-#[test]
-fn box_in_front_of_a_wall() {
-    // A fronto-parallel wall at 9 px and a box at 25 px.
-    let (w, h) = (320, 240);
-    let in_box = |x: usize, y: usize| (120..220).contains(&x) && (70..170).contains(&y);
+/// Where the box of [`wall_and_box`] is in the left image.
+fn in_box(x: usize, y: usize) -> bool {
+    (120..220).contains(&x) && (70..170).contains(&y)
+}
+
+/// A 320x240 pair: a fronto-parallel wall at 9 px and, in front of it, a box at `box_disp` px
+/// ([`in_box`]); textures from `seed` and `seed + 1`.
+fn wall_and_box(
+    box_disp: usize,
+    seed: u64,
+) -> (navcam::image::Gray, navcam::image::Gray, FloatMap) {
     let layers = [
         common::Layer {
             region: Box::new(|_, _| true),
             disp: 9,
-            seed: 5,
+            seed,
         },
         common::Layer {
             region: Box::new(in_box),
-            disp: 25,
-            seed: 6,
+            disp: box_disp,
+            seed: seed + 1,
         },
     ];
-    let (l, r, gt) = common::layered_pair(w, h, &layers);
+    common::layered_pair(320, 240, &layers)
+}
+
+#[test]
+fn box_in_front_of_a_wall() {
+    // A fronto-parallel wall at 9 px and a box at 25 px.
+    let (w, h) = (320, 240);
+    let (l, r, gt) = wall_and_box(25, 5);
     let (d, _) = run(MatcherConfig::new(Method::Sgm, 48, 1), &l, &r);
     let (mut nb, mut gb, mut nw, mut gw) = (0, 0, 0, 0);
     for y in 4..h - 4 {
@@ -250,20 +263,7 @@ fn sgm_searches_only_the_disparities_asked_for() {
     // A wall at 9 px and a box at 40 px; 36 disparities asked for (the matcher's vectors hold
     // 64): the box lies beyond the range and must not be matched at its true disparity.
     let (w, h) = (320, 240);
-    let in_box = |x: usize, y: usize| (120..220).contains(&x) && (70..170).contains(&y);
-    let layers = [
-        common::Layer {
-            region: Box::new(|_, _| true),
-            disp: 9,
-            seed: 7,
-        },
-        common::Layer {
-            region: Box::new(in_box),
-            disp: 40,
-            seed: 8,
-        },
-    ];
-    let (l, r, gt) = common::layered_pair(w, h, &layers);
+    let (l, r, gt) = wall_and_box(40, 7);
     for (asked, box_matched) in [(36, false), (48, true)] {
         let mut config = MatcherConfig::new(Method::Sgm, asked, 1);
         config.fill = false;

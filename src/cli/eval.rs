@@ -81,11 +81,10 @@ fn choose_pipeline(samples: &[eval::Sample]) -> anyhow::Result<(PipelineKind, &'
 
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let samples = eval::read_class_folders(&args.data)?;
-    let (kind, why) = match args.pipeline {
+    let (pipeline_kind, why) = match args.pipeline {
         Some(k) => (k, "as asked"),
         None => choose_pipeline(&samples)?,
     };
-    let pipeline_kind = kind;
     let agent = match &args.config {
         Some(p) => Config::load(p)?,
         None => Config::default(),

@@ -39,9 +39,7 @@ impl Sample {
             image: None,
         }
     }
-}
 
-impl Sample {
     /// The camera image a monocular pipeline reads: `*.left.*`, else the plain image.
     pub fn left_image(&self) -> Option<&PathBuf> {
         self.left.as_ref().or(self.image.as_ref())

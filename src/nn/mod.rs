@@ -128,19 +128,13 @@ pub fn locate(path: &Path) -> PathBuf {
     if path.is_absolute() || path.exists() {
         return path.to_owned();
     }
-    let exe_dirs = std::env::current_exe()
-        .ok()
-        .and_then(|e| e.parent().map(Path::to_owned))
-        .into_iter()
-        .flat_map(|d| {
-            d.ancestors()
-                .take(3)
-                .map(Path::to_owned)
-                .collect::<Vec<_>>()
-        });
+    let exe = std::env::current_exe().ok();
+    let exe_dirs = exe.iter().flat_map(|e| e.ancestors().skip(1).take(3));
     exe_dirs
-        .chain(std::iter::once(PathBuf::from(env!("CARGO_MANIFEST_DIR"))))
         .map(|d| d.join(path))
+        .chain(std::iter::once(
+            Path::new(env!("CARGO_MANIFEST_DIR")).join(path),
+        ))
         .find(|p| p.exists())
         .unwrap_or_else(|| path.to_owned())
 }
