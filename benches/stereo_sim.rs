@@ -1,47 +1,258 @@
 //! Free space from stereo against a simulator's ground truth (`cargo bench --bench stereo_sim`).
 //!
-//! Reads recorded sessions (the session format of issue 3: `session.toml`, `frames.jsonl` with
-//! `truth.free_m` per pair, `left/`, `right/`) from `NAVCAM_SIM_SESSIONS` (default
-//! `tests/data/sessions`, where the simulator's committed sessions live once it is merged), runs
-//! [`StereoPipeline`] on every pair with the default rig, and prints per frame the stereo and true
-//! f(theta), then: the share of frames stereo calls usable, the median |f_stereo - f_true| over
-//! usable frames and headings, and how often the nearest obstacle in the path (true f(0) below
-//! 1.5 m) is overestimated by more than 0.2 m. The issue's targets: median <= 0.15 m, never.
+//! Two sets of recorded sessions (the session format of issue 3: `session.toml`, `frames.jsonl`
+//! with `truth.free_m` per pair, `left/`, `right/`):
+//! - the committed ones in `tests/data/sessions` (or `NAVCAM_SIM_SESSIONS`);
+//! - fresh worlds, written by the simulator on the spot into the temporary directory exactly as
+//!   `navcam sim session --seed S --frames 20 --truth masks` writes them (camera effects on,
+//!   JPEG): seeds 2000..2012 by default, `NAVCAM_SIM_FRESH=FIRST..END` for others, `0..0` for
+//!   none. These worlds were never used to tune anything.
+//!
+//! [`StereoPipeline`] runs on every pair with the default rig. Per frame it prints the stereo
+//! and true f(theta); per set, first over every frame as `navcam disparity --free-space`
+//! reports it (`f_theta_m`, `nearest_obstacle_m`), then over the frames stereo calls usable:
+//! the median |f_stereo - f_true| over frames and headings, and how often the nearest obstacle
+//! in the path (true f(0) below 1.5 m) is overestimated by more than 0.2 m, split by whether
+//! the true obstacle is where the camera can see the floor (beyond the blind zone, ~0.83 m) or
+//! inside the blind zone at the robot's feet. The issue's targets: median <= 0.15 m, never.
 //!
 //! Both of the pipeline's free distances are scored: `free_space`, which ends where the floor
-//! is not seen (what the decision stage limits a step to), and `clear_space`, which ends only at
-//! a seen obstacle (the simulator's definition of f(theta), and what stereo stops for). The first
-//! never overestimates but is short wherever the floor is too plain to match; the second is
-//! close to the truth but cannot see a blank wall.
+//! is not seen (what the decision stage limits a step to, and what `nearest_obstacle_m` is
+//! measured on), and `clear_space`, which ends only at a seen obstacle (the simulator's
+//! definition of f(theta): `seen_free_m` in `navcam disparity --free-space`). The first is
+//! short wherever the floor is too plain to match; the second cannot see a blank wall.
 
+use navcam::clock::{ManualClock, MonotonicClock};
 use navcam::rig::Rig;
+use navcam::session::{SessionMeta, SessionWriter, SourceKind, TruthData};
+use navcam::sim::source::{SimSource, SimSourceConfig};
+use navcam::source::{FrameSource, StereoFrame};
 use navcam::stereo::pipeline::{PipelineConfig, StereoPipeline};
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+/// Frames per fresh world.
+const FRESH_FRAMES: u64 = 20;
 
 fn main() {
     let root: PathBuf = std::env::var_os("NAVCAM_SIM_SESSIONS")
         .map(PathBuf::from)
         .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/sessions"));
-    let Ok(entries) = std::fs::read_dir(&root) else {
-        println!(
-            "no sessions at {} (set NAVCAM_SIM_SESSIONS): nothing to evaluate",
-            root.display()
-        );
-        return;
+    let mut committed: Vec<PathBuf> = match std::fs::read_dir(&root) {
+        Ok(entries) => entries
+            .flatten()
+            .map(|e| e.path())
+            .filter(|p| p.join("frames.jsonl").exists())
+            .collect(),
+        Err(_) => {
+            println!(
+                "no sessions at {} (set NAVCAM_SIM_SESSIONS)",
+                root.display()
+            );
+            Vec::new()
+        }
     };
-    let mut dirs: Vec<PathBuf> = entries
-        .flatten()
-        .map(|e| e.path())
-        .filter(|p| p.join("frames.jsonl").exists())
-        .collect();
-    dirs.sort();
+    committed.sort();
+    let fresh = fresh_sessions();
     let rig = Rig::default();
     let mut pipe = StereoPipeline::new(&rig, PipelineConfig::default()).unwrap();
-    let (mut errs, mut frames, mut unusable, mut near, mut over) = (Vec::new(), 0, 0, 0, 0);
-    let (mut errs_seen, mut over_seen) = (Vec::new(), 0);
-    let mut worst_over = f32::NEG_INFINITY;
-    let mut worst_over_seen = f32::NEG_INFINITY;
-    for dir in &dirs {
+    let mut sets = 0;
+    for (name, dirs) in [
+        (
+            format!("committed sessions ({})", root.display()),
+            committed,
+        ),
+        ("fresh worlds".to_string(), fresh),
+    ] {
+        if dirs.is_empty() {
+            continue;
+        }
+        println!("== {name}");
+        let s = score(&dirs, &rig, &mut pipe);
+        s.print(&name);
+        sets += 1;
+    }
+    if sets == 0 {
+        println!("nothing to evaluate");
+    }
+}
+
+/// Writes (or reuses) the fresh worlds' sessions; returns their directories.
+fn fresh_sessions() -> Vec<PathBuf> {
+    let spec = std::env::var("NAVCAM_SIM_FRESH").unwrap_or_else(|_| "2000..2012".into());
+    let Some((a, b)) = spec
+        .split_once("..")
+        .and_then(|(a, b)| Some((a.parse::<u64>().ok()?, b.parse::<u64>().ok()?)))
+    else {
+        panic!("NAVCAM_SIM_FRESH must look like 2000..2012, not {spec:?}");
+    };
+    let base = std::env::temp_dir().join("navcam-stereo-sim");
+    let mut dirs = Vec::new();
+    for seed in a..b {
+        let dir = base.join(format!("seed{seed}-{FRESH_FRAMES}"));
+        if !dir.join("frames.jsonl").exists() {
+            let _ = std::fs::remove_dir_all(&dir);
+            if let Err(e) = write_session(&dir, seed) {
+                println!("fresh world {seed}: {e}");
+                continue;
+            }
+        }
+        dirs.push(dir);
+    }
+    dirs
+}
+
+/// What `navcam sim session --seed SEED --frames 20 --truth masks --out DIR` writes.
+fn write_session(dir: &Path, seed: u64) -> Result<(), String> {
+    let mut cfg = SimSourceConfig::new(seed);
+    cfg.max_frames = Some(FRESH_FRAMES);
+    let mut src =
+        SimSource::new(cfg.clone(), Arc::new(ManualClock::new())).map_err(|e| e.to_string())?;
+    let meta = SessionMeta::new(SourceKind::Sim, cfg.rig.clone());
+    let mut w = SessionWriter::create(dir, &meta, Arc::new(MonotonicClock::new()))
+        .map_err(|e| e.to_string())?;
+    let mut frame = StereoFrame::default();
+    while src.next_into(&mut frame).map_err(|e| e.to_string())? {
+        let t = src.truth();
+        let truth = TruthData {
+            disparity: None,
+            floor: Some(&t.floor),
+            free_m: Some(t.free),
+            pose: t.pose,
+            misalign_px: Some(t.misalign_px),
+        };
+        w.append_frame(&frame, Some(truth))
+            .map_err(|e| e.to_string())?;
+    }
+    w.close().map_err(|e| e.to_string())
+}
+
+/// Nearest-obstacle overestimates, split by where the true obstacle is.
+#[derive(Default)]
+struct Over {
+    visible: (u32, u32),
+    blind: (u32, u32),
+    worst: f32,
+    /// Estimate minus truth, per near frame.
+    err: Vec<f32>,
+}
+
+impl Over {
+    fn add(&mut self, est: f32, truth: f32, visible_from: f32) {
+        let over = est > truth + 0.2;
+        let slot = if truth >= visible_from {
+            &mut self.visible
+        } else {
+            &mut self.blind
+        };
+        slot.1 += 1;
+        slot.0 += over as u32;
+        self.worst = self.worst.max(est - truth);
+        self.err.push(est - truth);
+    }
+    fn count(&self) -> u32 {
+        self.visible.0 + self.blind.0
+    }
+    fn describe(&self) -> String {
+        let mut e = self.err.clone();
+        e.sort_by(f32::total_cmp);
+        format!(
+            "overestimated by > 0.2 m in {} of {} (obstacle beyond the blind zone {} of {}, \
+             inside it {} of {}; worst {:+.2} m); estimate - truth median {:+.2} m",
+            self.count(),
+            self.err.len(),
+            self.visible.0,
+            self.visible.1,
+            self.blind.0,
+            self.blind.1,
+            self.worst,
+            e.get(e.len() / 2).copied().unwrap_or(f32::NAN)
+        )
+    }
+}
+
+struct Score {
+    frames: u32,
+    unusable: u32,
+    errs: Vec<f32>,
+    errs_seen: Vec<f32>,
+    /// `nearest_obstacle_m` (with `free_space`'s straight heading).
+    near: Over,
+    /// `nearest_seen_m` (with `clear_space`'s straight heading).
+    near_seen: Over,
+    /// Every frame, usable or not, as `navcam disparity --free-space` reports it: `f_theta_m`
+    /// against the truth, and `nearest_obstacle_m`.
+    errs_all: Vec<f32>,
+    near_all: Over,
+}
+
+fn median(v: &mut [f32]) -> f32 {
+    v.sort_by(f32::total_cmp);
+    v.get(v.len() / 2).copied().unwrap_or(f32::NAN)
+}
+
+impl Score {
+    fn print(mut self, name: &str) {
+        let (m, ms) = (median(&mut self.errs), median(&mut self.errs_seen));
+        let ma = median(&mut self.errs_all);
+        println!(
+            "{name}: {} frames, {} unusable, {} heading values",
+            self.frames,
+            self.unusable,
+            self.errs.len()
+        );
+        println!(
+            "  every frame, as `navcam disparity --free-space` reports it: f_theta_m median |f - f_true| {ma:.3} m; \
+             nearest_obstacle_m {}",
+            self.near_all.describe()
+        );
+        println!("  usable frames only:");
+        println!(
+            "  seen-obstacle f (the simulator's definition, seen_free_m): median |f - f_true| {ms:.3} m"
+        );
+        println!(
+            "  evidence-limited f (free only where the floor is seen, free_m): median |f - f_true| {m:.3} m"
+        );
+        println!(
+            "  nearest obstacle in the path, reported (nearest_obstacle_m): {}",
+            self.near.describe()
+        );
+        println!(
+            "  nearest seen obstacle (nearest_seen_m):                      {}",
+            self.near_seen.describe()
+        );
+        println!(
+            "{}",
+            serde_json::json!({"set": name, "frames": self.frames, "unusable": self.unusable,
+                "reported_median_abs_err_m": ma, "reported_near_frames": self.near_all.err.len(),
+                "reported_near_overestimated": self.near_all.count(),
+                "reported_worst_overestimate_m": self.near_all.worst,
+                "seen_median_abs_err_m": ms, "median_abs_err_m": m,
+                "near_frames": self.near.err.len(), "near_overestimated": self.near.count(),
+                "near_overestimated_beyond_blind_zone": self.near.visible.0,
+                "worst_overestimate_m": self.near.worst,
+                "seen_near_overestimated": self.near_seen.count(),
+                "seen_worst_overestimate_m": self.near_seen.worst})
+        );
+    }
+}
+
+fn score(dirs: &[PathBuf], rig: &Rig, pipe: &mut StereoPipeline) -> Score {
+    let mut s = Score {
+        frames: 0,
+        unusable: 0,
+        errs: Vec::new(),
+        errs_seen: Vec::new(),
+        near: Over::default(),
+        near_seen: Over::default(),
+        errs_all: Vec::new(),
+        near_all: Over::default(),
+    };
+    s.near.worst = f32::NEG_INFINITY;
+    s.near_seen.worst = f32::NEG_INFINITY;
+    s.near_all.worst = f32::NEG_INFINITY;
+    let visible_from = pipe.visible_from_m() as f32;
+    for dir in dirs {
         let text = std::fs::read_to_string(dir.join("frames.jsonl")).unwrap();
         for line in text.lines().filter(|l| !l.trim().is_empty()) {
             let Ok(j) = serde_json::from_str::<serde_json::Value>(line) else {
@@ -65,41 +276,47 @@ fn main() {
             if l.size() != (rig.width as usize, rig.height as usize) {
                 continue;
             }
-            frames += 1;
+            s.frames += 1;
             let out = pipe.process(&l, &r).unwrap();
             let name = format!(
                 "{}#{}",
                 dir.file_name().unwrap().to_string_lossy(),
                 j["seq"]
             );
-            if !out.usable() {
-                unusable += 1;
-                println!("{name:<32} unusable (matched {:.2})", out.matched_fraction);
-                continue;
-            }
-            let f = out.free_space;
-            let seen = out.clear_space;
-            errs.extend(f.iter().zip(&truth).map(|(a, b)| (a - b).abs()));
-            errs_seen.extend(seen.iter().zip(&truth).map(|(a, b)| (a - b).abs()));
-            if truth[3] < 1.5 {
-                near += 1;
-                let est = f[3].min(out.nearest_obstacle_m.unwrap_or(f32::INFINITY));
-                worst_over = worst_over.max(est - truth[3]);
-                if est > truth[3] + 0.2 {
-                    over += 1;
-                }
-                let est = seen[3].min(out.nearest_seen_m.unwrap_or(f32::INFINITY));
-                worst_over_seen = worst_over_seen.max(est - truth[3]);
-                if est > truth[3] + 0.2 {
-                    over_seen += 1;
-                }
-            }
             let r2 = |v: &[f32]| {
                 v.iter()
                     .map(|x| format!("{x:.2}"))
                     .collect::<Vec<_>>()
                     .join(" ")
             };
+            s.errs_all
+                .extend(out.f_theta().iter().zip(&truth).map(|(a, b)| (a - b).abs()));
+            if truth[3] < 1.5 {
+                let est = out.free_space[3].min(out.nearest_obstacle_m.unwrap_or(f32::INFINITY));
+                s.near_all.add(est, truth[3], visible_from);
+            }
+            if !out.usable() {
+                s.unusable += 1;
+                println!(
+                    "{name:<32} unusable (matched {:.2}) stereo [{}] seen [{}] truth [{}]",
+                    out.matched_fraction,
+                    r2(&out.free_space),
+                    r2(&out.clear_space),
+                    r2(&truth)
+                );
+                continue;
+            }
+            let (f, seen) = (out.free_space, out.clear_space);
+            s.errs
+                .extend(f.iter().zip(&truth).map(|(a, b)| (a - b).abs()));
+            s.errs_seen
+                .extend(seen.iter().zip(&truth).map(|(a, b)| (a - b).abs()));
+            if truth[3] < 1.5 {
+                let est = f[3].min(out.nearest_obstacle_m.unwrap_or(f32::INFINITY));
+                s.near.add(est, truth[3], visible_from);
+                let est = seen[3].min(out.nearest_seen_m.unwrap_or(f32::INFINITY));
+                s.near_seen.add(est, truth[3], visible_from);
+            }
             println!(
                 "{name:<32} stereo [{}] seen [{}] truth [{}] matched {:.2}",
                 r2(&f),
@@ -109,34 +326,5 @@ fn main() {
             );
         }
     }
-    if frames == 0 {
-        println!("no frames with ground truth under {}", root.display());
-        return;
-    }
-    errs.sort_by(f32::total_cmp);
-    errs_seen.sort_by(f32::total_cmp);
-    let median = errs.get(errs.len() / 2).copied().unwrap_or(f32::NAN);
-    let median_seen = errs_seen
-        .get(errs_seen.len() / 2)
-        .copied()
-        .unwrap_or(f32::NAN);
-    println!(
-        "{frames} frames, {unusable} unusable, {} heading values; path obstacle within 1.5 m in {near} frames",
-        errs.len()
-    );
-    println!(
-        "  evidence-limited f (free only where floor is seen):  median |f - f_true| {median:.3} m; \
-         path obstacle overestimated by > 0.2 m in {over} (worst {worst_over:+.2} m)"
-    );
-    println!(
-        "  seen-obstacle f (the simulator's definition):       median |f - f_true| {median_seen:.3} m; \
-         path obstacle overestimated by > 0.2 m in {over_seen} (worst {worst_over_seen:+.2} m)"
-    );
-    println!(
-        "{}",
-        serde_json::json!({"frames": frames, "unusable": unusable, "median_abs_err_m": median,
-            "near_frames": near, "near_overestimated": over, "worst_overestimate_m": worst_over,
-            "seen_median_abs_err_m": median_seen, "seen_near_overestimated": over_seen,
-            "seen_worst_overestimate_m": worst_over_seen})
-    );
+    s
 }

@@ -244,6 +244,44 @@ fn free_space_per_heading_on_a_simulated_pair_with_its_rig() {
     );
     assert!((seen[3] - 0.92).abs() <= 0.15, "straight ahead {}", seen[3]);
     assert!(!f["floor"]["fallback"].is_null());
+    // Enough of this frame is matched: f(theta) is the seen-obstacle distance.
+    assert_eq!(f["usable"], true);
+    assert_eq!(get("f_theta_m"), seen);
+    // A blank grey pair matches nothing: not seeing an obstacle there says nothing, so
+    // f(theta) falls back on the floor seen free, which is none.
+    let grey = dir.path().join("grey.png");
+    image::GrayImage::from_pixel(320, 240, image::Luma([128]))
+        .save(&grey)
+        .unwrap();
+    let out = navcam()
+        .args(["disparity", "--left"])
+        .arg(&grey)
+        .arg("--right")
+        .arg(&grey)
+        .arg("--out")
+        .arg(dir.path().join("g.pfm"))
+        .arg("--free-space")
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let g = &j["free_space"];
+    assert_eq!(g["usable"], false, "{g}");
+    assert_eq!(
+        g["seen_free_m"],
+        serde_json::json!([2.0f64; 7].to_vec()),
+        "{g}"
+    );
+    assert_eq!(
+        g["f_theta_m"],
+        serde_json::json!([0.0f64; 7].to_vec()),
+        "{g}"
+    );
+    assert_eq!(g["nearest_obstacle_m"], 0.0, "{g}");
     // A rig of another size than the images is refused by name.
     let wrong = dir.path().join("rig.toml");
     std::fs::write(

@@ -301,3 +301,26 @@ fn sgm_searches_only_the_disparities_asked_for() {
         }
     }
 }
+
+#[test]
+fn a_uniform_view_matches_nothing() {
+    // A textured left view with the right lens covered (uniform black), and a pair that is
+    // one flat grey: every disparity costs the same, so nothing can be matched. Before, the
+    // paths' start at the left border made d = 0 win everywhere: half the pixels of the
+    // covered-lens pair and all of the grey pair counted as matched.
+    let (l, r, _) = wall_and_box(20, 3);
+    let (w, h) = (l.width(), l.height());
+    let black = navcam::image::Gray::filled(w, h, 2);
+    let grey = navcam::image::Gray::filled(w, h, 128);
+    for (name, a, b) in [("right covered", &l, &black), ("flat grey", &grey, &grey)] {
+        let (d, matched) = run(MatcherConfig::new(Method::Sgm, 64, 1), a, b);
+        println!("{name}: matched {matched:.4}");
+        assert_eq!(matched, 0.0, "{name}");
+        // Nothing to fill the holes from either.
+        let valid = d.data().iter().filter(|v| v.is_finite()).count();
+        assert_eq!(valid, 0, "{name}: {valid} valid pixels");
+    }
+    // The textured pair itself still matches.
+    let (_, matched) = run(MatcherConfig::new(Method::Sgm, 64, 1), &l, &r);
+    assert!(matched >= 0.9, "textured pair matched {matched}");
+}

@@ -14,6 +14,8 @@ struct Run {
     free: [f32; 7],
     truth: [f32; 7],
     nearest: Option<f32>,
+    /// The nearest **seen** obstacle (`nearest_seen_m`).
+    seen: Option<f32>,
     iou: f64,
     fit: navcam::stereo::floor::FloorFit,
 }
@@ -32,6 +34,7 @@ fn run(scene_rig: &Rig, nominal: &Rig, boxes: &[SceneBox], wall_m: f64) -> Run {
         free: out.free_space,
         truth: true_free(boxes, wall_m),
         nearest: out.nearest_obstacle_m,
+        seen: out.nearest_seen_m,
         iou: inter as f64 / union.max(1) as f64,
         fit: out.floor,
     }
@@ -142,9 +145,12 @@ fn a_tall_obstacle_inside_the_blind_zone_is_not_missed() {
         "free {:?} truth {:?} nearest {:?}",
         r.free, r.truth, r.nearest
     );
-    let n = r.nearest.expect("seen");
+    let n = r.seen.expect("seen");
     assert!((0.45..=0.65).contains(&n), "{n}");
-    assert!(r.free[3] <= 0.65);
+    // Its foot is hidden below the view and might reach nearer (as a slanting wall does): the
+    // path is not known free at all.
+    assert_eq!(r.nearest, Some(0.0));
+    assert_eq!(r.free[3], 0.0);
 }
 
 #[test]

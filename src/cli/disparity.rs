@@ -14,6 +14,7 @@ use navcam::sim::render::thread_cpu_ns;
 use navcam::stereo::colormap::{ColorMap, render_disparity};
 use navcam::stereo::floor::{FloorFitter, FloorParams};
 use navcam::stereo::freespace::{FreeSpaceEstimator, FreeSpaceParams};
+use navcam::stereo::pipeline::{MIN_USABLE_MATCHED, f_theta};
 use navcam::stereo::sgm::Paths;
 use navcam::stereo::{MatcherConfig, Method, StereoMatcher};
 use std::path::PathBuf;
@@ -57,9 +58,10 @@ pub struct Args {
     /// Leave invalid pixels as inf instead of filling holes.
     #[arg(long)]
     no_fill: bool,
-    /// Also fit the floor and report the free distance per heading (-30..30 deg, the
-    /// simulator's definition of f(theta)) and the nearest obstacle in the path, as `free_space`
-    /// in the JSON line.
+    /// Also fit the floor and report, as `free_space` in the JSON line, the free distance per
+    /// heading (-30..30 deg): `f_theta_m` (the simulator's definition of f(theta): up to the
+    /// first seen obstacle), `free_m` (only as far as the floor is seen free), and
+    /// `nearest_obstacle_m`, the nearest place in the path that is not known free.
     #[arg(long)]
     free_space: bool,
     /// For --free-space: a TOML file with the rig's `[rig]` table (a recorded session's
@@ -80,6 +82,7 @@ fn free_space_report(
     rig_file: Option<&PathBuf>,
     disp: &FloatMap,
     kinds: &[u8],
+    matched_fraction: f32,
 ) -> anyhow::Result<serde_json::Value> {
     let (w, h) = disp.size();
     let rig = match rig_file {
@@ -105,10 +108,13 @@ fn free_space_report(
     let (seen, nearest_seen) = est.seen_obstacles();
     // Centimetres are what the estimate resolves (2 cm bins).
     let cm = |v: f32| (v as f64 * 1000.0).round() / 1000.0;
+    let f = f_theta(matched_fraction, &seen, &free).map(cm);
     let (free, seen) = (free.map(cm), seen.map(cm));
     let (nearest, nearest_seen) = (nearest.map(cm), nearest_seen.map(cm));
     Ok(serde_json::json!({
         "headings_deg": HEADINGS_DEG,
+        "usable": matched_fraction >= MIN_USABLE_MATCHED,
+        "f_theta_m": f,
         "free_m": free,
         "nearest_obstacle_m": nearest,
         "seen_free_m": seen,
@@ -178,11 +184,13 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     }
     let valid = disp.data().iter().filter(|v| v.is_finite()).count();
     let n = (w * h) as f64;
+    let matched_fraction = matcher.matched_pixels() as f64 / n;
     let free = if args.free_space {
         Some(free_space_report(
             args.rig.as_ref(),
             &disp,
             matcher.kinds(),
+            matched_fraction as f32,
         )?)
     } else {
         None
@@ -198,7 +206,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         "median_ms": times[times.len() / 2],
         "min_ms": times[0],
         "cpu_ms": cpu[cpu.len() / 2],
-        "matched_fraction": matcher.matched_pixels() as f64 / n,
+        "matched_fraction": matched_fraction,
         "density": valid as f64 / n,
         "out": args.out.display().to_string(),
         "png": args.png.as_ref().map(|p| p.display().to_string()),

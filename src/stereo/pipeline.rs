@@ -85,6 +85,23 @@ impl StereoOutput<'_> {
     pub fn usable(&self) -> bool {
         self.matched_fraction >= MIN_USABLE_MATCHED
     }
+
+    /// The best estimate of f(theta) by the simulator's definition: see [`f_theta`].
+    pub fn f_theta(&self) -> FreeSpace {
+        f_theta(self.matched_fraction, &self.clear_space, &self.free_space)
+    }
+}
+
+/// f(theta) by the simulator's definition, as `navcam disparity --free-space` reports it
+/// (`f_theta_m`): the distance to the first **seen** obstacle (`clear`) where enough of the
+/// frame was matched ([`MIN_USABLE_MATCHED`]); otherwise not seeing an obstacle says nothing,
+/// and only the floor seen free counts (`free`, which is never longer).
+pub fn f_theta(matched_fraction: f32, clear: &FreeSpace, free: &FreeSpace) -> FreeSpace {
+    if matched_fraction >= MIN_USABLE_MATCHED {
+        *clear
+    } else {
+        std::array::from_fn(|i| clear[i].min(free[i]))
+    }
 }
 
 /// The stereo stage: matcher, floor fit and free space, with all buffers allocated once.

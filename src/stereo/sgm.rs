@@ -35,6 +35,15 @@
 //! machine's vector throughput for 5 paths x 64 disparities; dropping a path (4 paths) was
 //! tried and gave obstacle overestimates beyond 0.2 m on the simulator sessions.
 //!
+//! **Flat costs.** Where every right pixel a left pixel could match has the same census string
+//! (a uniform right view: a covered lens, a saturated or black image), its costs are equal at
+//! every disparity and the winner would come from where the paths start at the image border
+//! (which favours `d = 0`), not from the images. Such pixels, and column 0, are mismatches.
+//! Before this check a pair with the right lens covered counted 50 % of its pixels as matched,
+//! and a flat grey pair all of them. The check is a few vector passes over each right census
+//! row (~0.1 ms per 320x240 frame); on the Middlebury motorcycle pair it moved bad-2.0 from
+//! 9.63 % to 9.34 % (the left edge's column-0 matches were wrong).
+//!
 //! Threads: rows are split into bands processed in parallel (a rayon pool made once). A band also
 //! runs `BAND_MARGIN` rows above (and, for 8 paths, below) its own, so the vertical paths enter it
 //! warmed up; results near band seams can differ slightly from a single-thread run. Every buffer
@@ -162,6 +171,11 @@ struct Band {
     volume: Vec<u16>,
     /// The right view's census planes of the current row, each padded by `d` zeros.
     rr: Vec<u8>,
+    /// Per left pixel of the current row, 1 where its costs are the same at every disparity
+    /// ([`flat_costs`]).
+    flat: Vec<u8>,
+    /// Scratch of [`flat_costs`].
+    diff: [Vec<u8>; 2],
     /// Path costs of the previous and current row for the three vertical directions.
     prev: [Vec<u8>; 3],
     cur: [Vec<u8>; 3],
@@ -285,6 +299,8 @@ impl SgmMatcher {
                 wta: Winners::new(width),
                 disp_r: vec![0; width],
                 right_min: vec![0x7fff; width + d + 16],
+                flat: vec![0; width],
+                diff: [vec![0; width + d], vec![0; width + d]],
                 window: vec![0; d],
                 iota: (0..d as u16).collect(),
             });
@@ -513,7 +529,7 @@ fn band_generic<V: Lanes>(ctx: &Ctx, band: &mut Band, out: &mut [f32], kind: &mu
 
     reset_paths(band, w, d, ds);
     for y in rows.clone() {
-        cost_row::<V>(ctx, y, &mut band.rr, &mut band.cost, cmax);
+        cost_row::<V>(ctx, y, band, cmax);
         let sum: &mut [u16] = if eight {
             let i = (y - rows.start) * w * d;
             &mut band.volume[i..i + w * d]
@@ -546,6 +562,7 @@ fn band_generic<V: Lanes>(ctx: &Ctx, band: &mut Band, out: &mut [f32], kind: &mu
                 wta: &mut band.wta,
                 disp_r: &mut band.disp_r,
                 right_min: &mut band.right_min,
+                flat: &band.flat,
                 window: &mut band.window,
                 iota: &band.iota,
             };
@@ -563,7 +580,7 @@ fn band_generic<V: Lanes>(ctx: &Ctx, band: &mut Band, out: &mut [f32], kind: &mu
     }
     reset_paths(band, w, d, ds);
     for y in rows.clone().rev() {
-        cost_row::<V>(ctx, y, &mut band.rr, &mut band.cost, cmax);
+        cost_row::<V>(ctx, y, band, cmax);
         let i = (y - rows.start) * w * d;
         // SAFETY: as above.
         unsafe {
@@ -591,6 +608,7 @@ fn band_generic<V: Lanes>(ctx: &Ctx, band: &mut Band, out: &mut [f32], kind: &mu
                 wta: &mut band.wta,
                 disp_r: &mut band.disp_r,
                 right_min: &mut band.right_min,
+                flat: &band.flat,
                 window: &mut band.window,
                 iota: &band.iota,
             };
@@ -609,6 +627,7 @@ struct RowScratch<'a> {
     wta: &'a mut Winners,
     disp_r: &'a mut [i32],
     right_min: &'a mut [u16],
+    flat: &'a [u8],
     window: &'a mut [u16],
     /// `0, 1, ..., d - 1`.
     iota: &'a [u16],
@@ -628,10 +647,62 @@ fn reset_paths(band: &mut Band, w: usize, d: usize, ds: usize) {
 /// the left pixel's byte with a contiguous run of the mirrored right row, bit-counted per byte.
 /// (The default census's 4 planes get a copy with the plane count fixed, fully unrolled.)
 #[inline(always)]
-fn cost_row<V: Lanes>(ctx: &Ctx, y: usize, rr: &mut [u8], cost: &mut [u8], cmax: u8) {
+fn cost_row<V: Lanes>(ctx: &Ctx, y: usize, band: &mut Band, cmax: u8) {
     match ctx.planes {
-        4 => cost_row_np::<V, 4>(ctx, y, rr, cost, cmax),
-        _ => cost_row_np::<V, 0>(ctx, y, rr, cost, cmax),
+        4 => cost_row_np::<V, 4>(ctx, y, &mut band.rr, &mut band.cost, cmax),
+        _ => cost_row_np::<V, 0>(ctx, y, &mut band.rr, &mut band.cost, cmax),
+    }
+    flat_costs(ctx, y, &mut band.diff, &mut band.flat);
+}
+
+/// Marks (1) the left pixels of row `y` whose costs are the same at every disparity they can
+/// have (`0..lim`, `lim = min(x + 1, disparities)`): every right pixel they could match
+/// carries the same census string, as where the right image is uniform (a covered lens, a
+/// saturated or black view). Such a pixel's winner would be decided by where the paths start
+/// at the image border, not by the images: it is a mismatch. So is column 0, whose only
+/// candidate is `d = 0`.
+fn flat_costs(ctx: &Ctx, y: usize, diff: &mut [Vec<u8>; 2], flat: &mut [u8]) {
+    let (w, np) = (ctx.w, ctx.planes);
+    let cr = &ctx.census_r[y * np * w..(y + 1) * np * w];
+    flat_row(cr, w, np, ctx.nd, diff, flat);
+}
+
+/// [`flat_costs`] of one mirrored right row `cr` (`np` planes of `w` bytes) for `nd`
+/// disparities; `diff` holds two buffers of at least `w + nd` zeros beyond `w`.
+fn flat_row(cr: &[u8], w: usize, np: usize, nd: usize, diff: &mut [Vec<u8>; 2], flat: &mut [u8]) {
+    // Right rows are stored mirrored: right pixel x is at w - 1 - x.
+    // Left pixel x can match the mirrored right pixels m0..m0 + lim (m0 = w - 1 - x); its
+    // costs are flat iff none of diff[m0..m0 + lim - 1] is set, where diff[m] != 0 iff m and
+    // m + 1 differ in some plane (0 beyond w - 2: that is the image's left edge, where lim
+    // shrinks). All loops below are plain vector loops: no branch depends on the images.
+    // Both buffers hold w + nd bytes; beyond w - 1 they stay 0.
+    let [a, b] = diff;
+    let (mut src, mut dst) = (&mut a[..], &mut b[..]);
+    src[..w].fill(0);
+    for g in 0..np {
+        let p = &cr[g * w..(g + 1) * w];
+        for (d, (a, b)) in src[..w - 1].iter_mut().zip(p.iter().zip(&p[1..])) {
+            *d |= a ^ b;
+        }
+    }
+    // A sliding OR over len = nd - 1 diffs by doubling: where src[m] covers m..m + cover,
+    // src[m] | src[m + cover] covers m..m + 2 cover.
+    let len = nd - 1;
+    let mut cover = 1;
+    while 2 * cover <= len {
+        for (d, (a, b)) in dst[..w]
+            .iter_mut()
+            .zip(src[..w].iter().zip(&src[cover..cover + w]))
+        {
+            *d = a | b;
+        }
+        std::mem::swap(&mut src, &mut dst);
+        cover *= 2;
+    }
+    // Two overlapping windows of `cover` make one of `len`.
+    let (near, far) = (&src[..w], &src[len.saturating_sub(cover)..][..w]);
+    for (f, (&a, &b)) in flat[..w].iter_mut().zip(near.iter().zip(far).rev()) {
+        *f = ((a | b) == 0 || len == 0) as u8;
     }
 }
 
@@ -1070,9 +1141,10 @@ fn finish_pixels(ctx: &Ctx, sc: &mut RowScratch, out: &mut [f32], kind: &mut [u8
     let (out, kind) = (&mut out[..w], &mut kind[..w]);
     let (best, min, unique) = (&wt.best[..w], &wt.min[..w], &wt.unique[..w]);
     let (minus, plus, drs) = (&wt.minus[..w], &wt.plus[..w], &wt.dr[..w]);
+    let flat = &sc.flat[..w];
     for x in 0..w {
         let b = best[x] as i32;
-        let mismatch = (b > x as i32) | (b >= nd) | (unique[x] == 0);
+        let mismatch = (b > x as i32) | (b >= nd) | (unique[x] == 0) | (flat[x] != 0);
         let dr = drs[x];
         let occluded = lr & ((dr < 0) | ((dr - b).abs() > maxdiff));
         // Equiangular (V-shaped) fit: census costs are L1-like, for which a parabola pulls
@@ -1090,5 +1162,51 @@ fn finish_pixels(ctx: &Ctx, sc: &mut RowScratch, out: &mut [f32], kind: &mut [u8
         } else {
             Invalid::Valid as u8
         };
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn flat_rows_match_a_direct_check() {
+        // Rows with runs of equal census strings of many lengths, against the definition:
+        // left pixel x is flat iff the right pixels x - lim + 1 ..= x (lim = min(x + 1, nd))
+        // all have the same strings.
+        let (w, np) = (150, 4);
+        let mut seed = 7u32;
+        let mut rnd = move || {
+            seed = seed.wrapping_mul(1_103_515_245).wrapping_add(12345);
+            seed >> 16
+        };
+        for trial in 0..40 {
+            // The real right row: runs of one string, up to 80 (even trials) or 6 long.
+            let mut real = vec![[0u8; 4]; w];
+            let mut x = 0;
+            while x < w {
+                let run = 1 + rnd() as usize % if trial % 2 == 0 { 80 } else { 6 };
+                let v = [rnd() as u8 & 3, rnd() as u8 & 1, 0, rnd() as u8 & 1];
+                for p in real.iter_mut().skip(x).take(run) {
+                    *p = v;
+                }
+                x += run;
+            }
+            // Stored as the matcher stores it: mirrored, one plane after the other.
+            let mut cr = vec![0u8; np * w];
+            for (x, v) in real.iter().enumerate() {
+                for g in 0..np {
+                    cr[g * w + (w - 1 - x)] = v[g];
+                }
+            }
+            for nd in [1, 2, 5, 32, 63, 64, 100, 200] {
+                let mut diff = [vec![0u8; w + nd], vec![0u8; w + nd]];
+                let mut flat = vec![9u8; w];
+                super::flat_row(&cr, w, np, nd, &mut diff, &mut flat);
+                for x in 0..w {
+                    let lim = (x + 1).min(nd);
+                    let want = (x + 1 - lim..=x).all(|k| real[k] == real[x]);
+                    assert_eq!(flat[x], want as u8, "trial {trial} nd {nd} x {x}");
+                }
+            }
+        }
     }
 }
