@@ -92,12 +92,19 @@ impl StereoOutput<'_> {
     }
 }
 
+/// Least share of matched pixels for [`f_theta`] to trust that an obstacle not seen is not
+/// there. Lower than [`MIN_USABLE_MATCHED`] (the agent's gate): between the two, the seen
+/// obstacles still place f(theta) better than the floor evidence does. Chosen on the
+/// `stereo_sim` bench's fresh worlds (seeds 2000..2012, checked on 2100..2112): median
+/// |f - f_true| over every frame 0.25 / 0.42 m at 0.25, 0.18 / 0.26 m at 0.10.
+pub const F_THETA_MIN_MATCHED: f32 = 0.10;
+
 /// f(theta) by the simulator's definition, as `navcam disparity --free-space` reports it
 /// (`f_theta_m`): the distance to the first **seen** obstacle (`clear`) where enough of the
-/// frame was matched ([`MIN_USABLE_MATCHED`]); otherwise not seeing an obstacle says nothing,
-/// and only the floor seen free counts (`free`, which is never longer).
+/// frame was matched ([`F_THETA_MIN_MATCHED`]); otherwise not seeing an obstacle says
+/// nothing, and only the floor seen free counts (`free`, which is never longer).
 pub fn f_theta(matched_fraction: f32, clear: &FreeSpace, free: &FreeSpace) -> FreeSpace {
-    if matched_fraction >= MIN_USABLE_MATCHED {
+    if matched_fraction >= F_THETA_MIN_MATCHED {
         *clear
     } else {
         std::array::from_fn(|i| clear[i].min(free[i]))
