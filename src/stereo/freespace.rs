@@ -67,6 +67,11 @@ pub struct FreeSpaceParams {
     pub min_floor_seen: f64,
     /// ... judged over stretches of this length (m).
     pub evidence_window_m: f64,
+    /// For what is known free (not for the seen-obstacle distance): obstacle points are also
+    /// summed over stretches of this length (m), so that a surface seen at a grazing angle,
+    /// whose points spread along the corridor (a box's side or a wall just clipping the
+    /// corridor's edge), stops it where it begins, not where one bin first holds enough.
+    pub obstacle_window_m: f64,
 }
 
 impl Default for FreeSpaceParams {
@@ -81,6 +86,7 @@ impl Default for FreeSpaceParams {
             range_m: 4.0,
             min_floor_seen: 0.05,
             evidence_window_m: 0.1,
+            obstacle_window_m: 0.2,
         }
     }
 }
@@ -255,6 +261,7 @@ impl FreeSpaceEstimator {
             (p.min_points as f64).max(p.min_area_m2 * (fx / dist).powi(2))
         };
         let win = ((p.evidence_window_m / p.bin_m).round() as usize).max(1);
+        let owin = (p.obstacle_window_m / p.bin_m).round() as usize;
         for i in 0..7 {
             let bins = &self.hist[i * nb..(i + 1) * nb];
             // The nearest obstacle bin, up to range_m.
@@ -279,6 +286,28 @@ impl FreeSpaceEstimator {
             // that runs off the bottom of the image may reach anywhere into the blind zone.
             if self.bottom[i] >= p.min_points {
                 stop = 0.0;
+            }
+            // Obstacle points summed over `owin` bins from b: where that is enough, the stop is
+            // the last bin from which the rest of the window still holds enough (the empty
+            // bins before an obstacle do not count against it).
+            if owin > 1 {
+                let mut acc: u32 = bins[..owin.min(nb)].iter().sum();
+                for b in 0..((stop / p.bin_m) as usize).min(nb) {
+                    let n = need(b);
+                    if acc as f64 >= n {
+                        let mut j = b;
+                        while j + 1 < (b + owin).min(nb) && (acc - bins[j]) as f64 >= n {
+                            acc -= bins[j];
+                            j += 1;
+                        }
+                        stop = j as f64 * p.bin_m;
+                        break;
+                    }
+                    acc -= bins[b];
+                    if b + owin < nb {
+                        acc += bins[b + owin];
+                    }
+                }
             }
             // Floor evidence: the first stretch before it that should show floor but does not
             // (a blank wall, a drop, a covered lens) ends the known free space.
@@ -322,6 +351,62 @@ impl FreeSpaceEstimator {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// As [`scene`], with a wall running along the robot's path instead: the plane
+    /// `y = lateral`, from `x0` to `x1` ahead, `top` high.
+    fn side_wall(rig: &Rig, lateral: f64, x0: f64, x1: f64, top: f64) -> FloatMap {
+        let (w, h) = (rig.width as usize, rig.height as usize);
+        let mut disp = FloatMap::filled(w, h, f32::INFINITY);
+        for v in 0..h {
+            for u in 0..w {
+                let r = rig.pixel_ray(u as f64, v as f64);
+                let mut z = rig.floor_depth(v as f64).unwrap_or(f64::INFINITY);
+                if r[1].abs() > 1e-9 {
+                    let t = lateral / r[1];
+                    let (x, zz) = (r[0] * t, rig.height_m + r[2] * t);
+                    if t > 0.0 && (x0..=x1).contains(&x) && (0.0..=top).contains(&zz) && t < z {
+                        z = t;
+                    }
+                }
+                if z.is_finite() && z < 50.0 {
+                    disp.set(u, v, (rig.focal_baseline() / z) as f32);
+                }
+            }
+        }
+        disp
+    }
+
+    #[test]
+    fn a_wall_clipping_the_corridor_edge_stops_it_where_it_begins() {
+        // A wall 3 cm inside the straight corridor's edge (half width 0.3 m), from 1.2 m to
+        // 3 m ahead: seen at a grazing angle, its points spread thinly along the corridor.
+        let rig = Rig::default();
+        for side in [-1.0, 1.0] {
+            let disp = side_wall(&rig, side * 0.27, 1.2, 3.0, 0.5);
+            let fit = FloorFit::nominal(&rig);
+            let mut fs = FreeSpaceEstimator::new(&rig, FreeSpaceParams::default());
+            let (free, nearest) = fs.compute(&disp, &fit);
+            assert!((1.14..=1.2).contains(&free[3]), "side {side}: {free:?}");
+            assert!(
+                nearest.is_some_and(|n| (1.14..=1.2).contains(&n)),
+                "{nearest:?}"
+            );
+            // Bin by bin alone, the first 2 cm holding enough points lies farther on.
+            let mut single = FreeSpaceEstimator::new(
+                &rig,
+                FreeSpaceParams {
+                    obstacle_window_m: 0.0,
+                    ..FreeSpaceParams::default()
+                },
+            );
+            let (free1, _) = single.compute(&disp, &fit);
+            println!(
+                "side {side}: window {} m, single bins {} m",
+                free[3], free1[3]
+            );
+            assert!(free1[3] > 1.3, "side {side}: {free1:?}");
+        }
+    }
 
     /// Disparity of the default rig seeing the floor and, optionally, a box (front face at
     /// `x0`, lateral extent `y0..y1`, height `top`), computed by ray casting.
