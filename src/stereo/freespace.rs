@@ -14,6 +14,14 @@
 //! really matched pixels count (hole-filled ones do not: filling a blank wall from the floor
 //! below it would invent obstacles).
 //!
+//! **Two distances.** The one up to the first seen obstacle ([`FreeSpaceEstimator::seen_obstacles`],
+//! the simulator's f(theta)) and the one that is **known free**, which [`FreeSpaceEstimator::compute`]
+//! returns. The second also ends where the floor stops being seen (below), at 0 when an
+//! obstacle runs off the bottom of the image, and where obstacle points summed over
+//! `obstacle_window_m` (20 cm) would stop the robot: a surface seen at a grazing angle, such as
+//! a wall just clipping the corridor's edge, spreads its points thinly along the corridor, and
+//! bin by bin it would be found only well behind where it begins.
+//!
 //! **Floor evidence.** Free space must be seen, not assumed: the corridor is walked in
 //! `evidence_window_m` stretches, and the first stretch where, in any of six lateral strips,
 //! the camera should see the floor (the nominal rig's floor pixels there, counted once at
