@@ -150,4 +150,20 @@ mod tests {
         let e = Config::from_toml("[decide\n", Path::new("x.toml")).unwrap_err();
         assert!(matches!(e, ConfigError::Parse { .. }));
     }
+
+    #[test]
+    fn any_disparity_range_within_bounds_is_accepted() {
+        // The matcher searches exactly the disparities asked for, so no multiple is needed.
+        let c = Config::from_toml("[stereo]\nmax_disp = 50\n", Path::new("x.toml")).unwrap();
+        assert_eq!(c.stereo.pipeline().matcher.num_disp, 50);
+        for bad in [8, 300] {
+            let e = Config::from_toml(
+                &format!("[stereo]\nmax_disp = {bad}\n"),
+                Path::new("x.toml"),
+            )
+            .unwrap_err()
+            .to_string();
+            assert!(e.contains("max_disp") && e.contains("16..=256"), "{e}");
+        }
+    }
 }

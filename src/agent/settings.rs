@@ -102,7 +102,8 @@ impl AgentSection {
 pub struct StereoSection {
     /// `sgm` (semi-global, the default) or `sad` (the thesis's block matcher).
     pub method: String,
-    /// Disparities searched (multiple of 16); 64 sees from 0.21 m on the default rig.
+    /// Disparities searched, `0..max_disp` (16..=256; at `scale = 2`, half of them at half
+    /// size); 64 sees from 0.21 m on the default rig.
     pub max_disp: usize,
     /// Threads for the matcher (the Pi 4 has 4 cores; the classifier runs beside it).
     pub threads: usize,
@@ -125,9 +126,9 @@ impl Default for StereoSection {
 impl StereoSection {
     pub fn validate(&self) -> Result<(), String> {
         self.method()?;
-        if !(16..=256).contains(&self.max_disp) || self.max_disp % 16 != 0 {
+        if !(16..=256).contains(&self.max_disp) {
             return Err(format!(
-                "stereo.max_disp = {} must be a multiple of 16 within 16..=256",
+                "stereo.max_disp = {} must be within 16..=256",
                 self.max_disp
             ));
         }
