@@ -308,7 +308,8 @@ impl FreeSpaceEstimator {
                             acc -= bins[j];
                             j += 1;
                         }
-                        stop = j as f64 * p.bin_m;
+                        // Never beyond the obstacle seen bin by bin.
+                        stop = stop.min(j as f64 * p.bin_m);
                         break;
                     }
                     acc -= bins[b];
