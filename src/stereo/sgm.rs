@@ -29,7 +29,8 @@
 //! 256-bit operation costs two 128-bit micro-ops, so AVX2 and SSE2 aggregate about equally
 //! fast): `navcam disparity --repeat 100` on a quiet machine takes 9.2 ms of thread CPU per
 //! frame, 7.9 ms with `--no-fill` (8.9 and 7.6 ms before the flat-cost check below; the two
-//! builds measured side by side differ by ~0.1 ms, the rest is the machine). `perf record` over 300 runs splits it: the matcher's bands
+//! builds measured side by side differ by ~0.1 ms, the rest is the machine). `perf record`
+//! over 300 runs, before that check, split it: the matcher's bands
 //! (costs, aggregation, winners) 71.9 %, hole filling 15.1 % and speckle removal 7.8 %
 //! ([`super::post`]), the census 3.3 %. Within a band, path aggregation takes ~45 %, the winner
 //! step ~25 % and the costs ~17 % (measured by the stage). The aggregation is close to the
