@@ -1,6 +1,7 @@
 //! The matchers on real and synthetic data: accuracy on the Middlebury motorcycle pair, known
 //! disparity on warped synthetic pairs (a slanted floor, a box in front of a wall), every SIMD
-//! backend equal to the scalar reference, and threaded results close to single-threaded ones.
+//! backend equal to the scalar reference, threaded results close to single-threaded ones, and
+//! uniform views (a covered lens, a flat pair) matching nothing.
 
 #[path = "stereo_common/mod.rs"]
 mod common;
@@ -323,4 +324,15 @@ fn a_uniform_view_matches_nothing() {
     // The textured pair itself still matches.
     let (_, matched) = run(MatcherConfig::new(Method::Sgm, 64, 1), &l, &r);
     assert!(matched >= 0.9, "textured pair matched {matched}");
+    // The SAD baseline: equal costs are a tie, not a unique match.
+    let mut sad = MatcherConfig::new(Method::Sad, 64, 1);
+    sad.fill = false;
+    let (_, matched) = run(sad.clone(), &grey, &grey);
+    // Before: 1.0. Measured 0.019: columns 0-5, whose costs beyond the image's edge differ.
+    assert!(
+        matched < 0.03,
+        "SAD on the flat grey pair matched {matched}"
+    );
+    let (_, matched) = run(sad, &l, &r);
+    assert!(matched >= 0.5, "SAD on the textured pair matched {matched}");
 }

@@ -200,11 +200,12 @@ impl SadMatcher {
                 }
                 let u = self.params.uniqueness.min(99);
                 if u > 0 {
-                    // The best cost more than one disparity away must be clearly worse.
+                    // The best cost more than one disparity away must be clearly worse; a tie
+                    // is not (a uniform pair costs 0 at every disparity).
                     let before = s[..best.saturating_sub(1)].iter().min().copied();
                     let after = s.get(best + 2..).and_then(|t| t.iter().min().copied());
                     let second = before.into_iter().chain(after).min().unwrap_or(u16::MAX);
-                    if (second as u32) * (100 - u) < m as u32 * 100 {
+                    if (second as u32) * (100 - u) <= m as u32 * 100 {
                         *o = INVALID;
                         continue;
                     }
