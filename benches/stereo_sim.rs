@@ -128,7 +128,6 @@ fn write_session(dir: &Path, seed: u64) -> Result<(), String> {
 }
 
 /// Nearest-obstacle overestimates, split by where the true obstacle is.
-#[derive(Default)]
 struct Over {
     visible: (u32, u32),
     blind: (u32, u32),
@@ -138,6 +137,14 @@ struct Over {
 }
 
 impl Over {
+    fn new() -> Self {
+        Over {
+            visible: (0, 0),
+            blind: (0, 0),
+            worst: f32::NEG_INFINITY,
+            err: Vec::new(),
+        }
+    }
     fn add(&mut self, est: f32, truth: f32, visible_from: f32) {
         let over = est > truth + 0.2;
         let slot = if truth >= visible_from {
@@ -243,14 +250,11 @@ fn score(dirs: &[PathBuf], rig: &Rig, pipe: &mut StereoPipeline) -> Score {
         unusable: 0,
         errs: Vec::new(),
         errs_seen: Vec::new(),
-        near: Over::default(),
-        near_seen: Over::default(),
+        near: Over::new(),
+        near_seen: Over::new(),
         errs_all: Vec::new(),
-        near_all: Over::default(),
+        near_all: Over::new(),
     };
-    s.near.worst = f32::NEG_INFINITY;
-    s.near_seen.worst = f32::NEG_INFINITY;
-    s.near_all.worst = f32::NEG_INFINITY;
     let visible_from = pipe.visible_from_m() as f32;
     for dir in dirs {
         let text = std::fs::read_to_string(dir.join("frames.jsonl")).unwrap();

@@ -21,6 +21,17 @@ fn navcam() -> Command {
     }
 }
 
+/// The JSON report (the last line of stdout) of a run that must have succeeded.
+fn json_report(out: std::process::Output) -> serde_json::Value {
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stdout = String::from_utf8(out.stdout).unwrap();
+    serde_json::from_str(stdout.lines().last().unwrap_or("")).unwrap()
+}
+
 #[test]
 fn writes_middlebury_pfm_bottom_row_first_and_reports_json() {
     let dir = tempfile::tempdir().unwrap();
@@ -62,14 +73,7 @@ fn writes_middlebury_pfm_bottom_row_first_and_reports_json() {
         .arg(&png)
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let stdout = String::from_utf8(out.stdout).unwrap();
-    let line = stdout.lines().last().unwrap();
-    let j: serde_json::Value = serde_json::from_str(line).unwrap();
+    let j = json_report(out);
     assert_eq!(j["method"], "sgm");
     assert_eq!(j["width"], 200);
     assert_eq!(j["num_disp"], 32);
@@ -124,13 +128,7 @@ fn rectifies_with_a_calibration_and_runs_sad() {
         .arg(&pfm)
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let j: serde_json::Value =
-        serde_json::from_str(String::from_utf8(out.stdout).unwrap().trim()).unwrap();
+    let j = json_report(out);
     assert_eq!(j["method"], "sad");
     assert_eq!(
         (j["width"].as_u64(), j["height"].as_u64()),
@@ -197,27 +195,22 @@ fn free_space_per_heading_on_a_simulated_pair_with_its_rig() {
     let s = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("tests/data/sessions/sim-walk-doorway");
     let dir = tempfile::tempdir().unwrap();
-    let run = |rig: &std::path::Path| {
-        navcam()
-            .args(["disparity", "--left"])
-            .arg(s.join("left/000005.jpg"))
+    let (left, right) = (s.join("left/000005.jpg"), s.join("right/000005.jpg"));
+    let run = |left: &std::path::Path, right: &std::path::Path, rig: Option<&std::path::Path>| {
+        let mut cmd = navcam();
+        cmd.args(["disparity", "--left"])
+            .arg(left)
             .arg("--right")
-            .arg(s.join("right/000005.jpg"))
+            .arg(right)
             .arg("--out")
             .arg(dir.path().join("d.pfm"))
-            .arg("--free-space")
-            .arg("--rig")
-            .arg(rig)
-            .output()
-            .unwrap()
+            .arg("--free-space");
+        if let Some(rig) = rig {
+            cmd.arg("--rig").arg(rig);
+        }
+        cmd.output().unwrap()
     };
-    let out = run(&s.join("session.toml"));
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let j = json_report(run(&left, &right, Some(&s.join("session.toml"))));
     let f = &j["free_space"];
     let get = |k: &str| -> Vec<f64> {
         f[k].as_array()
@@ -254,22 +247,7 @@ fn free_space_per_heading_on_a_simulated_pair_with_its_rig() {
     image::GrayImage::from_pixel(320, 240, image::Luma([128]))
         .save(&grey)
         .unwrap();
-    let out = navcam()
-        .args(["disparity", "--left"])
-        .arg(&grey)
-        .arg("--right")
-        .arg(&grey)
-        .arg("--out")
-        .arg(dir.path().join("g.pfm"))
-        .arg("--free-space")
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let j = json_report(run(&grey, &grey, None));
     let g = &j["free_space"];
     assert_eq!(g["usable"], false, "{g}");
     assert_eq!(
@@ -291,7 +269,7 @@ fn free_space_per_heading_on_a_simulated_pair_with_its_rig() {
          [rig.intrinsics]\nfx = 543.0\nfy = 543.0\ncx = 319.5\ncy = 239.5\n",
     )
     .unwrap();
-    let out = run(&wrong);
+    let out = run(&left, &right, Some(&wrong));
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("640x480") && err.contains("320x240"), "{err}");

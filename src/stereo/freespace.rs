@@ -272,6 +272,9 @@ impl FreeSpaceEstimator {
         let owin = (p.obstacle_window_m / p.bin_m).round() as usize;
         for i in 0..7 {
             let bins = &self.hist[i * nb..(i + 1) * nb];
+            // An obstacle that runs off the bottom of the image (many points on the last row,
+            // not a stray one) may reach nearer, unseen.
+            let off_bottom = self.bottom[i] >= p.min_points;
             // The nearest obstacle bin, up to range_m.
             let mut stop = nb as f64 * p.bin_m;
             if let Some(b) = bins
@@ -280,9 +283,7 @@ impl FreeSpaceEstimator {
                 .position(|(b, &n)| n as f64 >= need(b))
             {
                 stop = b as f64 * p.bin_m;
-                // An obstacle that runs off the bottom of the image (many points on the last
-                // row, not a stray one) may reach nearer, unseen.
-                if self.bottom[i] >= p.min_points {
+                if off_bottom {
                     stop = stop.min(self.visible_from);
                 }
             }
@@ -290,9 +291,9 @@ impl FreeSpaceEstimator {
             if HEADINGS_DEG[i] == 0 && stop < p.range_m {
                 self.nearest_seen = Some(stop as f32);
             }
-            // What is known free, though, ends at the robot: the hidden part of an obstacle
-            // that runs off the bottom of the image may reach anywhere into the blind zone.
-            if self.bottom[i] >= p.min_points {
+            // What is known free, though, ends at the robot: the hidden part of such an
+            // obstacle may reach anywhere into the blind zone.
+            if off_bottom {
                 stop = 0.0;
             }
             // Obstacle points summed over `owin` bins from b: where that is enough, the stop is
@@ -364,25 +365,12 @@ mod tests {
     /// As [`scene`], with a wall running along the robot's path instead: the plane
     /// `y = lateral`, from `x0` to `x1` ahead, `top` high.
     fn side_wall(rig: &Rig, lateral: f64, x0: f64, x1: f64, top: f64) -> FloatMap {
-        let (w, h) = (rig.width as usize, rig.height as usize);
-        let mut disp = FloatMap::filled(w, h, f32::INFINITY);
-        for v in 0..h {
-            for u in 0..w {
-                let r = rig.pixel_ray(u as f64, v as f64);
-                let mut z = rig.floor_depth(v as f64).unwrap_or(f64::INFINITY);
-                if r[1].abs() > 1e-9 {
-                    let t = lateral / r[1];
-                    let (x, zz) = (r[0] * t, rig.height_m + r[2] * t);
-                    if t > 0.0 && (x0..=x1).contains(&x) && (0.0..=top).contains(&zz) && t < z {
-                        z = t;
-                    }
-                }
-                if z.is_finite() && z < 50.0 {
-                    disp.set(u, v, (rig.focal_baseline() / z) as f32);
-                }
-            }
-        }
-        disp
+        cast(rig, |r| {
+            let t = lateral / r[1];
+            let (x, z) = (r[0] * t, rig.height_m + r[2] * t);
+            (r[1].abs() > 1e-9 && t > 0.0 && (x0..=x1).contains(&x) && (0.0..=top).contains(&z))
+                .then_some(t)
+        })
     }
 
     #[test]
@@ -420,22 +408,30 @@ mod tests {
     /// Disparity of the default rig seeing the floor and, optionally, a box (front face at
     /// `x0`, lateral extent `y0..y1`, height `top`), computed by ray casting.
     fn scene(rig: &Rig, boxes: &[(f64, f64, f64, f64)]) -> FloatMap {
+        cast(rig, |r| {
+            // Each box's front face: the plane x = x0.
+            boxes
+                .iter()
+                .filter(|_| r[0] > 1e-9)
+                .filter_map(|&(x0, y0, y1, top)| {
+                    let t = x0 / r[0];
+                    let (y, z) = (r[1] * t, rig.height_m + r[2] * t);
+                    ((y0..=y1).contains(&y) && (0.0..=top).contains(&z)).then_some(t)
+                })
+                .min_by(f64::total_cmp)
+        })
+    }
+
+    /// The rig's disparity of the floor and of the surface `hit` returns for a pixel's ray
+    /// (its depth, if the ray meets it), whichever is nearer.
+    fn cast(rig: &Rig, hit: impl Fn([f64; 3]) -> Option<f64>) -> FloatMap {
         let (w, h) = (rig.width as usize, rig.height as usize);
         let mut disp = FloatMap::filled(w, h, f32::INFINITY);
         for v in 0..h {
             for u in 0..w {
                 let r = rig.pixel_ray(u as f64, v as f64);
-                let mut z = rig.floor_depth(v as f64).unwrap_or(f64::INFINITY);
-                for &(x0, y0, y1, top) in boxes {
-                    // The box's front face: the plane x = x0.
-                    if r[0] > 1e-9 {
-                        let t = x0 / r[0];
-                        let (y, zz) = (r[1] * t, rig.height_m + r[2] * t);
-                        if (y0..=y1).contains(&y) && (0.0..=top).contains(&zz) && t < z {
-                            z = t;
-                        }
-                    }
-                }
+                let floor = rig.floor_depth(v as f64).unwrap_or(f64::INFINITY);
+                let z = hit(r).map_or(floor, |t| t.min(floor));
                 if z.is_finite() && z < 50.0 {
                     disp.set(u, v, (rig.focal_baseline() / z) as f32);
                 }

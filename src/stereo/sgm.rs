@@ -648,6 +648,7 @@ fn reset_paths(band: &mut Band, w: usize, d: usize, ds: usize) {
 /// Census Hamming costs of row `y` for every pixel and disparity: per byte plane, the XOR of
 /// the left pixel's byte with a contiguous run of the mirrored right row, bit-counted per byte.
 /// (The default census's 4 planes get a copy with the plane count fixed, fully unrolled.)
+/// Also marks the row's pixels whose costs are flat ([`flat_costs`]), from the same census row.
 #[inline(always)]
 fn cost_row<V: Lanes>(ctx: &Ctx, y: usize, band: &mut Band, cmax: u8) {
     match ctx.planes {
