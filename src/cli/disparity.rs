@@ -108,7 +108,7 @@ fn free_space_report(
     let (seen, nearest_seen) = est.seen_obstacles();
     // Centimetres are what the estimate resolves (2 cm bins).
     let cm = |v: f32| (v as f64 * 1000.0).round() / 1000.0;
-    let f = f_theta(matched_fraction, &seen, &free).map(cm);
+    let f = f_theta(matched_fraction, &est.seen_estimate(), &free).map(cm);
     let (free, seen) = (free.map(cm), seen.map(cm));
     let (nearest, nearest_seen) = (nearest.map(cm), nearest_seen.map(cm));
     Ok(serde_json::json!({

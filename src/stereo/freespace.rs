@@ -42,6 +42,14 @@
 //! obstacle's points reach the bottom edge of the image its nearer part may be hidden below it,
 //! anywhere in the blind zone: the seen-obstacle distance ([`FreeSpaceEstimator::seen_obstacles`])
 //! is then clamped to the blind-zone edge, and the free distance (which must be known free) is 0.
+//! The best estimate of f(theta) ([`FreeSpaceEstimator::seen_estimate`], what
+//! `navcam disparity --free-space` reports as `f_theta_m`) clamps only where those points form a
+//! run across the row, as a surface does: scattered ones are mostly floor matched a pixel too
+//! near, and clamping for them put far obstacles at the blind zone's edge. On the `stereo_sim`
+//! bench's sets that took the median error over every frame from 0.139 / 0.180 / 0.263 /
+//! 0.187 m to 0.107 / 0.168 / 0.223 / 0.145 m (committed sessions; fresh seeds 2000, 2100,
+//! 2200). The agent keeps the cautious clamp (`seen_obstacles`): given the estimate, `navcam
+//! sim drive` collided 4 times in 150 worlds instead of 2.
 //! On fresh simulator worlds this cut the nearest obstacle's overestimates (> 0.2 m, obstacle
 //! within 1.5 m) from 14 of 55 frames to 4 (`cargo bench --bench stereo_sim`). Headings
 //! of +-30 deg lie half outside the view: only their visible half is checked.
@@ -109,6 +117,9 @@ fn strip(lateral: f64) -> usize {
     (t as usize).min(STRIPS - 1)
 }
 
+/// Columns without an obstacle point that a run of them along the bottom image row may skip.
+const BOTTOM_GAP: usize = 2;
+
 /// Computes the free distance per heading; histograms allocated once.
 pub struct FreeSpaceEstimator {
     params: FreeSpaceParams,
@@ -122,11 +133,16 @@ pub struct FreeSpaceEstimator {
     expected: Vec<u32>,
     /// Per heading, obstacle points of the corridor on the bottom image row.
     bottom: [u32; 7],
+    /// Per heading, runs of those points across the row: (longest, current, last column).
+    bottom_run: [(u32, u32, usize); 7],
     nbins: usize,
     dirs: [(f64, f64); 7],
     visible_from: f64,
     /// Last result without the floor-evidence limit: distance to a seen obstacle only.
     clear: FreeSpace,
+    /// The same, clamped for an obstacle running off the image only where its points form a
+    /// run across the bottom row: the best estimate of f(theta) ([`FreeSpaceEstimator::seen_estimate`]).
+    estimate: FreeSpace,
     nearest_seen: Option<f32>,
 }
 
@@ -166,9 +182,11 @@ impl FreeSpaceEstimator {
             floor: vec![0; 7 * STRIPS * nbins],
             expected,
             bottom: [0; 7],
+            bottom_run: [(0, 0, usize::MAX); 7],
             dirs,
             visible_from,
             clear: [FREE_CAP_M as f32; 7],
+            estimate: [FREE_CAP_M as f32; 7],
             nearest_seen: None,
             params,
             rig: rig.clone(),
@@ -192,6 +210,18 @@ impl FreeSpaceEstimator {
         (self.clear, self.nearest_seen)
     }
 
+    /// The last [`FreeSpaceEstimator::compute`]'s best estimate of f(theta) by the simulator's
+    /// definition (up to the first seen obstacle). It differs from
+    /// [`FreeSpaceEstimator::seen_obstacles`] in one way: it clamps an obstacle to the blind
+    /// zone's edge only where the obstacle's points form a run across the bottom image row
+    /// (`seen_obstacles` clamps wherever enough of them lie on that row). Scattered points there
+    /// are mostly floor matched a pixel too near. Counted as an obstacle, they put far
+    /// obstacles at the blind zone's edge. The agent keeps the cautious clamp: without it
+    /// `navcam sim drive` collided twice as often.
+    pub fn seen_estimate(&self) -> FreeSpace {
+        self.estimate
+    }
+
     /// Free distance per heading and the nearest obstacle in the path (`theta = 0`, `None` when
     /// the corridor is seen free up to `range_m`) from `disp` and the floor `fit`. Both end at
     /// the first obstacle or at the first stretch without floor evidence, whichever is nearer.
@@ -212,6 +242,7 @@ impl FreeSpaceEstimator {
         self.hist.fill(0);
         self.floor.fill(0);
         self.bottom = [0; 7];
+        self.bottom_run = [(0, 0, usize::MAX); 7];
         let h = disp.height();
         let nb = self.nbins;
         for v in 0..h {
@@ -255,6 +286,13 @@ impl FreeSpaceEstimator {
                         self.hist[i * nb + bin] += 1;
                         if v + 1 == h {
                             self.bottom[i] += 1;
+                            // Columns scan left to right; gaps of up to BOTTOM_GAP unmatched
+                            // or floor columns do not end a run.
+                            let r = &mut self.bottom_run[i];
+                            let joined = r.2 != usize::MAX && u <= r.2 + 1 + BOTTOM_GAP;
+                            r.1 = if joined { r.1 + 1 } else { 1 };
+                            r.2 = u;
+                            r.0 = r.0.max(r.1);
                         }
                     }
                 }
@@ -273,21 +311,31 @@ impl FreeSpaceEstimator {
         for i in 0..7 {
             let bins = &self.hist[i * nb..(i + 1) * nb];
             // An obstacle that runs off the bottom of the image (many points on the last row,
-            // not a stray one) may reach nearer, unseen.
+            // not a stray one) may reach nearer, unseen. For what is known free and for the
+            // seen obstacles the agent stops for, enough such points anywhere on the row
+            // count. For the estimate of f(theta) they must also form a run across the row, as
+            // a surface does: floor matched a pixel too near gives scattered points there.
             let off_bottom = self.bottom[i] >= p.min_points;
+            let off_bottom_run = off_bottom && self.bottom_run[i].0 >= p.min_points;
             // The nearest obstacle bin, up to range_m.
             let mut stop = nb as f64 * p.bin_m;
+            let mut estimate = stop;
             if let Some(b) = bins
                 .iter()
                 .enumerate()
                 .position(|(b, &n)| n as f64 >= need(b))
             {
                 stop = b as f64 * p.bin_m;
+                estimate = stop;
                 if off_bottom {
                     stop = stop.min(self.visible_from);
                 }
+                if off_bottom_run {
+                    estimate = estimate.min(self.visible_from);
+                }
             }
             self.clear[i] = stop.min(FREE_CAP_M) as f32;
+            self.estimate[i] = estimate.min(FREE_CAP_M) as f32;
             if HEADINGS_DEG[i] == 0 && stop < p.range_m {
                 self.nearest_seen = Some(stop as f32);
             }
@@ -495,6 +543,50 @@ mod tests {
         // reach the robot (a wall slanting towards it does): nothing ahead is known free.
         assert_eq!(nearest, Some(0.0));
         assert_eq!(free[3], 0.0);
+    }
+
+    #[test]
+    fn only_a_run_across_the_bottom_row_clamps_the_f_theta_estimate() {
+        // A box 1.5 m ahead, and on the bottom image row floor pixels matched 2 px too near
+        // (they read as points ~0.1 m above the floor, at the blind zone's edge).
+        let rig = Rig::default();
+        let fit = FloorFit::nominal(&rig);
+        let base = scene(&rig, &[(1.5, -0.2, 0.2, 0.3)]);
+        let v = rig.height as usize - 1;
+        let cx = rig.intrinsics.cx as usize;
+        let with_bumps = |cols: &mut dyn Iterator<Item = usize>| {
+            let mut d = base.clone();
+            for u in cols {
+                d.set(u, v, d.get(u, v) + 2.0);
+            }
+            d
+        };
+        let mut fs = FreeSpaceEstimator::new(&rig, FreeSpaceParams::default());
+        let edge = fs.visible_from_m() as f32;
+        let box_seen = 1.44..=1.5;
+        // Without the bumps: the box where it is, in both.
+        fs.compute(&base, &fit);
+        assert!(
+            box_seen.contains(&fs.seen_estimate()[3]),
+            "{:?}",
+            fs.seen_estimate()
+        );
+        assert!(box_seen.contains(&fs.seen_obstacles().0[3]));
+        // Scattered bumps (every 4th column over the corridor's width, 30 points, no run):
+        // the estimate keeps the box's distance ...
+        let (free, _) = fs.compute(&with_bumps(&mut (cx - 60..cx + 60).step_by(4)), &fit);
+        let est = fs.seen_estimate();
+        assert!(box_seen.contains(&est[3]), "{est:?}");
+        // ... while the agent's seen distance stays cautious (clamped to the blind zone's
+        // edge) and nothing ahead is known free.
+        let (clear, _) = fs.seen_obstacles();
+        assert!((clear[3] - edge).abs() < 0.02, "{clear:?}, edge {edge}");
+        assert_eq!(free[3], 0.0, "{free:?}");
+        // A run of 12 columns, as a surface crossing the row gives: the estimate is clamped
+        // too (the surface may reach nearer, unseen).
+        fs.compute(&with_bumps(&mut (cx - 6..cx + 6)), &fit);
+        let est = fs.seen_estimate();
+        assert!((est[3] - edge).abs() < 0.02, "{est:?}, edge {edge}");
     }
 
     #[test]

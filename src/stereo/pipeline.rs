@@ -71,6 +71,9 @@ pub struct StereoOutput<'a> {
     pub clear_space: FreeSpace,
     /// Nearest seen obstacle in the path.
     pub nearest_seen_m: Option<f32>,
+    /// The best estimate of f(theta) where enough was matched
+    /// ([`FreeSpaceEstimator::seen_estimate`]; [`StereoOutput::f_theta`] uses it).
+    pub seen_estimate: FreeSpace,
     /// Share of pixels matched before hole filling.
     pub matched_fraction: f32,
 }
@@ -88,7 +91,7 @@ impl StereoOutput<'_> {
 
     /// The best estimate of f(theta) by the simulator's definition: see [`f_theta`].
     pub fn f_theta(&self) -> FreeSpace {
-        f_theta(self.matched_fraction, &self.clear_space, &self.free_space)
+        f_theta(self.matched_fraction, &self.seen_estimate, &self.free_space)
     }
 }
 
@@ -100,14 +103,15 @@ impl StereoOutput<'_> {
 pub const F_THETA_MIN_MATCHED: f32 = 0.10;
 
 /// f(theta) by the simulator's definition, as `navcam disparity --free-space` reports it
-/// (`f_theta_m`): the distance to the first **seen** obstacle (`clear`) where enough of the
-/// frame was matched ([`F_THETA_MIN_MATCHED`]); otherwise not seeing an obstacle says
-/// nothing, and only the floor seen free counts (`free`, which is never longer).
-pub fn f_theta(matched_fraction: f32, clear: &FreeSpace, free: &FreeSpace) -> FreeSpace {
+/// (`f_theta_m`): the distance to the first **seen** obstacle (`seen`, from
+/// [`FreeSpaceEstimator::seen_estimate`]) where enough of the frame was matched
+/// ([`F_THETA_MIN_MATCHED`]); otherwise not seeing an obstacle says nothing, and only the
+/// floor seen free counts (`free`, which is never longer).
+pub fn f_theta(matched_fraction: f32, seen: &FreeSpace, free: &FreeSpace) -> FreeSpace {
     if matched_fraction >= F_THETA_MIN_MATCHED {
-        *clear
+        *seen
     } else {
-        std::array::from_fn(|i| clear[i].min(free[i]))
+        std::array::from_fn(|i| seen[i].min(free[i]))
     }
 }
 
@@ -178,6 +182,7 @@ impl StereoPipeline {
         Ok(StereoOutput {
             clear_space,
             nearest_seen_m,
+            seen_estimate: self.free.seen_estimate(),
             disparity: &self.disparity,
             floor_mask: &self.mask,
             floor: self.fit,
