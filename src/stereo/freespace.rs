@@ -42,17 +42,19 @@
 //! obstacle's points reach the bottom edge of the image its nearer part may be hidden below it,
 //! anywhere in the blind zone: the seen-obstacle distance ([`FreeSpaceEstimator::seen_obstacles`])
 //! is then clamped to the blind-zone edge, and the free distance (which must be known free) is 0.
+//! On fresh simulator worlds this cut the nearest obstacle's overestimates (> 0.2 m, obstacle
+//! within 1.5 m) from 14 of 55 frames to 4 (`cargo bench --bench stereo_sim`). Headings
+//! of +-30 deg lie half outside the view: only their visible half is checked.
+//!
 //! The best estimate of f(theta) ([`FreeSpaceEstimator::seen_estimate`], what
-//! `navcam disparity --free-space` reports as `f_theta_m`) clamps only where those points form a
-//! run across the row, as a surface does: scattered ones are mostly floor matched a pixel too
-//! near, and clamping for them put far obstacles at the blind zone's edge. On the `stereo_sim`
+//! `navcam disparity --free-space` reports as `f_theta_m`) clamps only where the obstacle points
+//! on the bottom image row form a run across it, as a surface does: scattered ones are mostly
+//! floor matched a pixel too near, and clamping for them put far obstacles at the blind zone's
+//! edge. On the `stereo_sim`
 //! bench's sets that took the median error over every frame from 0.139 / 0.180 / 0.263 /
 //! 0.187 m to 0.107 / 0.168 / 0.223 / 0.145 m (committed sessions; fresh seeds 2000, 2100,
 //! 2200). The agent keeps the cautious clamp (`seen_obstacles`): given the estimate, `navcam
 //! sim drive` collided 4 times in 150 worlds instead of 2.
-//! On fresh simulator worlds this cut the nearest obstacle's overestimates (> 0.2 m, obstacle
-//! within 1.5 m) from 14 of 55 frames to 4 (`cargo bench --bench stereo_sim`). Headings
-//! of +-30 deg lie half outside the view: only their visible half is checked.
 
 use super::floor::FloorFit;
 use crate::image::FloatMap;
