@@ -6,10 +6,11 @@
 //! - fresh worlds, written by the simulator on the spot into the temporary directory exactly as
 //!   `navcam sim session --seed S --frames 20 --truth masks` writes them (camera effects on,
 //!   JPEG): seeds 2000..2012 by default, `NAVCAM_SIM_FRESH=FIRST..END` for others, `0..0` for
-//!   none. These worlds were never used to tune anything.
+//!   none. Stop 15 chose `F_THETA_MIN_MATCHED` on seeds 2000..2012 (checked on 2100..2112);
+//!   nothing else was tuned on these worlds.
 //!
 //! [`StereoPipeline`] runs on every pair with the default rig. Per frame it prints the stereo
-//! and true f(theta); per set, first over every frame as `navcam disparity --free-space`
+//! distances (known free, seen, the reported f(theta)) and the true f(theta); per set, first over every frame as `navcam disparity --free-space`
 //! reports it (`f_theta_m`, `nearest_obstacle_m`), then over the frames stereo calls usable:
 //! the median |f_stereo - f_true| over frames and headings, and how often the nearest obstacle
 //! in the path (true f(0) below 1.5 m) is overestimated by more than 0.2 m, split by whether
@@ -302,10 +303,11 @@ fn score(dirs: &[PathBuf], rig: &Rig, pipe: &mut StereoPipeline) -> Score {
             if !out.usable() {
                 s.unusable += 1;
                 println!(
-                    "{name:<32} unusable (matched {:.2}) stereo [{}] seen [{}] truth [{}]",
+                    "{name:<32} unusable (matched {:.2}) stereo [{}] seen [{}] f_theta [{}] truth [{}]",
                     out.matched_fraction,
                     r2(&out.free_space),
                     r2(&out.clear_space),
+                    r2(&out.f_theta()),
                     r2(&truth)
                 );
                 continue;
@@ -322,9 +324,10 @@ fn score(dirs: &[PathBuf], rig: &Rig, pipe: &mut StereoPipeline) -> Score {
                 s.near_seen.add(est, truth[3], visible_from);
             }
             println!(
-                "{name:<32} stereo [{}] seen [{}] truth [{}] matched {:.2}",
+                "{name:<32} stereo [{}] seen [{}] f_theta [{}] truth [{}] matched {:.2}",
                 r2(&f),
                 r2(&seen),
+                r2(&out.f_theta()),
                 r2(&truth),
                 out.matched_fraction
             );
