@@ -10,10 +10,10 @@
 //!   nothing else was tuned on these worlds.
 //!
 //! [`StereoPipeline`] runs on every pair with the default rig. Per frame it prints the stereo
-//! distances (known free, seen, the reported f(theta)) and the true f(theta); per set, first over every frame as `navcam disparity --free-space`
-//! reports it (`f_theta_m`, `nearest_obstacle_m`), then over the frames stereo calls usable:
-//! the median |f_stereo - f_true| over frames and headings, and how often the nearest obstacle
-//! in the path (true f(0) below 1.5 m) is overestimated by more than 0.2 m, split by whether
+//! distances (known free, seen, the reported f(theta)) and the true f(theta); per set, first
+//! over every frame as `navcam disparity --free-space` reports it (`f_theta_m`,
+//! `nearest_obstacle_m`), then over the frames stereo calls usable: the median
+//! |f_stereo - f_true| over frames and headings, and how often the nearest obstacle in the path (true f(0) below 1.5 m) is overestimated by more than 0.2 m, split by whether
 //! the true obstacle is where the camera can see the floor (beyond the blind zone, ~0.83 m) or
 //! inside the blind zone at the robot's feet. The targets: median <= 0.15 m, never.
 //!
@@ -294,8 +294,9 @@ fn score(dirs: &[PathBuf], rig: &Rig, pipe: &mut StereoPipeline) -> Score {
                     .collect::<Vec<_>>()
                     .join(" ")
             };
+            let f_theta = out.f_theta();
             s.errs_all
-                .extend(out.f_theta().iter().zip(&truth).map(|(a, b)| (a - b).abs()));
+                .extend(f_theta.iter().zip(&truth).map(|(a, b)| (a - b).abs()));
             if truth[3] < 1.5 {
                 let est = out.free_space[3].min(out.nearest_obstacle_m.unwrap_or(f32::INFINITY));
                 s.near_all.add(est, truth[3], visible_from);
@@ -307,7 +308,7 @@ fn score(dirs: &[PathBuf], rig: &Rig, pipe: &mut StereoPipeline) -> Score {
                     out.matched_fraction,
                     r2(&out.free_space),
                     r2(&out.clear_space),
-                    r2(&out.f_theta()),
+                    r2(&f_theta),
                     r2(&truth)
                 );
                 continue;
@@ -327,7 +328,7 @@ fn score(dirs: &[PathBuf], rig: &Rig, pipe: &mut StereoPipeline) -> Score {
                 "{name:<32} stereo [{}] seen [{}] f_theta [{}] truth [{}] matched {:.2}",
                 r2(&f),
                 r2(&seen),
-                r2(&out.f_theta()),
+                r2(&f_theta),
                 r2(&truth),
                 out.matched_fraction
             );

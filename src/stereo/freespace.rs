@@ -50,10 +50,9 @@
 //! `navcam disparity --free-space` reports as `f_theta_m`) clamps only where the obstacle points
 //! on the bottom image row form a run across it, as a surface does: scattered ones are mostly
 //! floor matched a pixel too near, and clamping for them put far obstacles at the blind zone's
-//! edge. On the `stereo_sim`
-//! bench's sets that took the median error over every frame from 0.139 / 0.180 / 0.263 /
-//! 0.187 m to 0.107 / 0.168 / 0.223 / 0.145 m (committed sessions; fresh seeds 2000, 2100,
-//! 2200). The agent keeps the cautious clamp (`seen_obstacles`): given the estimate, `navcam
+//! edge. On the `stereo_sim` bench's sets that took the median error over every frame from
+//! 0.139 / 0.180 / 0.263 / 0.187 m to 0.107 / 0.168 / 0.223 / 0.145 m (committed sessions;
+//! fresh seeds 2000, 2100, 2200). The agent keeps the cautious clamp (`seen_obstacles`): given the estimate, `navcam
 //! sim drive` collided 4 times in 150 worlds instead of 2.
 
 use super::floor::FloorFit;
@@ -318,7 +317,7 @@ impl FreeSpaceEstimator {
             // count. For the estimate of f(theta) they must also form a run across the row, as
             // a surface does: floor matched a pixel too near gives scattered points there.
             let off_bottom = self.bottom[i] >= p.min_points;
-            let off_bottom_run = off_bottom && self.bottom_run[i].0 >= p.min_points;
+            let off_bottom_run = self.bottom_run[i].0 >= p.min_points;
             // The nearest obstacle bin, up to range_m.
             let mut stop = nb as f64 * p.bin_m;
             let mut estimate = stop;
