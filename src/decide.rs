@@ -819,6 +819,11 @@ fn freest_heading(free: &FreeSpace) -> (i32, Label) {
     }
 }
 
+/// A chosen heading with less stereo free space than this (m) is turned away from as far as
+/// possible after a stop (the robot's own length; the label rule's Blocked is the wider
+/// [`crate::nav::BLOCKED_MAX_M`], which is about what the camera can see).
+const SHORT_M: f32 = 0.5;
+
 /// A side's free distance must beat the classifier's side by this much (m) to be taken
 /// instead of it after a stop.
 const SIDE_MARGIN_M: f32 = 0.5;
@@ -849,7 +854,7 @@ fn freest_turn(free: Option<&FreeSpace>, probs: Option<&[f32; 4]>) -> i8 {
             }
             // When even the best is short, turn as far as possible to look for a way out.
             let i = crate::nav::heading_index(deg).expect("heading from table");
-            if (f[i] as f64) < crate::nav::BLOCKED_MAX_M {
+            if f[i] < SHORT_M {
                 if deg > 0 { 30 } else { -30 }
             } else {
                 deg as i8

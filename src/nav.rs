@@ -19,7 +19,16 @@ pub const FREE_CAP_M: f64 = 2.0;
 /// `f(0)` at or beyond this is Straight, in metres.
 pub const STRAIGHT_MIN_M: f64 = 1.5;
 /// Every heading below this is Blocked, in metres.
-pub const BLOCKED_MAX_M: f64 = 0.5;
+///
+/// 1 m, not the robot's own 0.5 m: the default rig (0.95 m high, pitched 25 deg down, 48 deg
+/// vertical field) sees no floor nearer than 0.83 m ahead, 0.96 m along the +-30 deg headings.
+/// A label decided nearer than that is decided by what the camera cannot see: under a 0.5 m rule
+/// the classifier scored 75.35 % on ground-truth masks, 798 of the 2,000 held-out labels being
+/// decided in that blind zone (`models/README.md`). With 1 m every turn's best heading is in
+/// view, and "Blocked" means what the camera can tell: no heading shows room for a full step
+/// ([`MAX_FORWARD_MM`]). What is nearer is the safety layer's job (stereo, the obstacle memory,
+/// Pepper's bumpers), as the thesis concludes.
+pub const BLOCKED_MAX_M: f64 = 1.0;
 
 /// Free distance per heading, in the order of [`HEADINGS_DEG`], in metres.
 pub type FreeSpace = [f32; 7];
@@ -90,7 +99,8 @@ impl FromStr for Label {
     }
 }
 
-/// The label rule: Straight if `f(0) >= 1.5 m`; Blocked if every `f < 0.5 m`; otherwise the
+/// The label rule: Straight if `f(0) >= 1.5 m`; Blocked if every `f < 1.0 m`
+/// ([`BLOCKED_MAX_M`]); otherwise the
 /// non-zero heading with the largest `f` (ties go to the smaller `|theta|`, then to the left),
 /// which is Left for `theta > 0` and Right for `theta < 0`.
 pub fn label_from_free(f: &FreeSpace) -> Label {
@@ -187,10 +197,15 @@ mod tests {
 
     #[test]
     fn blocked_when_everything_is_near() {
-        assert_eq!(label_from_free(&[0.49; 7]), Label::Blocked);
-        assert_ne!(
-            label_from_free(&[0.49, 0.49, 0.49, 0.49, 0.5, 0.49, 0.49]),
+        assert_eq!(label_from_free(&[0.99; 7]), Label::Blocked);
+        // A turn whose best heading is in the camera's blind zone is Blocked too.
+        assert_eq!(
+            label_from_free(&[0.3, 0.3, 0.3, 0.4, 0.9, 0.3, 0.3]),
             Label::Blocked
+        );
+        assert_eq!(
+            label_from_free(&[0.99, 0.99, 0.99, 0.99, 1.0, 0.99, 0.99]),
+            Label::Left
         );
     }
 

@@ -9,7 +9,8 @@ x forward, y left, z up): a rectangular room (1.5-8 m by 3-8 m) around the robot
 pieces and cylinders ("people") of random size and height. The floor mask (255 floor, 0 other) is
 rendered exactly: a pixel is floor when its ray meets the floor inside the room and no obstacle's
 image (the convex hull of its projected prism, clipped at the camera's near plane) covers it. The
-label follows navcam's rule (`crate::nav::label_from_free`): the free distance f(theta) per heading
+label follows navcam's rule as it was when the stand-in models were made (`crate::nav::
+label_from_free` before stop 17, which raised Blocked's bound to 1.0 m): the free distance f(theta) per heading
 theta in {-30..30} is how far a 0.60 m wide corridor reaches before touching an obstacle or wall,
 capped at 2 m; Straight if f(0) >= 1.5 m; Blocked if every f < 0.5 m; otherwise the freest non-zero
 heading (ties: smaller |theta|, then left), Left for theta > 0.
@@ -36,6 +37,8 @@ HEADINGS_DEG = (-30, -20, -10, 0, 10, 20, 30)
 CORRIDOR_WIDTH_M = 0.60
 FREE_CAP_M = 2.0
 STRAIGHT_MIN_M = 1.5
+# The bound the committed stand-in models and fixtures were made with; navcam's own
+# `crate::nav::BLOCKED_MAX_M` is 1.0 m since stop 17 (the camera's blind zone, see nav.rs).
 BLOCKED_MAX_M = 0.5
 
 WIDTH, HEIGHT = 320, 240
@@ -46,7 +49,7 @@ NEAR_M = 0.05
 
 
 def label_from_free(f: list[float]) -> str:
-    """navcam's label rule (mirrors `crate::nav::label_from_free`)."""
+    """navcam's label rule (`crate::nav::label_from_free`, with the stand-in's 0.5 m bound)."""
     if f[3] >= STRAIGHT_MIN_M:
         return "Straight"
     if all(v < BLOCKED_MAX_M for v in f):
