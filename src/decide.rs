@@ -820,7 +820,7 @@ fn freest_heading(free: &FreeSpace) -> (i32, Label) {
 }
 
 /// A chosen heading with less stereo free space than this (m) is turned away from as far as
-/// possible after a stop (the robot's own length; the label rule's Blocked is the wider
+/// possible after a stop (about the robot's footprint; the label rule's Blocked is the wider
 /// [`crate::nav::BLOCKED_MAX_M`], which is about what the camera can see).
 const SHORT_M: f32 = 0.5;
 

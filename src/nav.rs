@@ -100,9 +100,8 @@ impl FromStr for Label {
 }
 
 /// The label rule: Straight if `f(0) >= 1.5 m`; Blocked if every `f < 1.0 m`
-/// ([`BLOCKED_MAX_M`]); otherwise the
-/// non-zero heading with the largest `f` (ties go to the smaller `|theta|`, then to the left),
-/// which is Left for `theta > 0` and Right for `theta < 0`.
+/// ([`BLOCKED_MAX_M`]); otherwise the non-zero heading with the largest `f` (ties go to the
+/// smaller `|theta|`, then to the left), which is Left for `theta > 0` and Right for `theta < 0`.
 pub fn label_from_free(f: &FreeSpace) -> Label {
     if f[3] as f64 >= STRAIGHT_MIN_M {
         return Label::Straight;
@@ -198,7 +197,7 @@ mod tests {
     #[test]
     fn blocked_when_everything_is_near() {
         assert_eq!(label_from_free(&[0.99; 7]), Label::Blocked);
-        // A turn whose best heading is in the camera's blind zone is Blocked too.
+        // A turn whose best heading has less than 1 m free is Blocked too.
         assert_eq!(
             label_from_free(&[0.3, 0.3, 0.3, 0.4, 0.9, 0.3, 0.3]),
             Label::Blocked
