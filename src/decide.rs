@@ -820,8 +820,9 @@ fn freest_heading(free: &FreeSpace) -> (i32, Label) {
 }
 
 /// A chosen heading with less stereo free space than this (m) is turned away from as far as
-/// possible after a stop (about the robot's footprint; the label rule's Blocked is the wider
-/// [`crate::nav::BLOCKED_MAX_M`], which is about what the camera can see).
+/// possible after a stop (about the robot's footprint, and the default `stop_distance_m`; fixed,
+/// as the label rule's 0.5 m was before stop 17, so that configuration does not change it. The
+/// label rule's Blocked is now the wider [`crate::nav::BLOCKED_MAX_M`], what the camera sees).
 const SHORT_M: f32 = 0.5;
 
 /// A side's free distance must beat the classifier's side by this much (m) to be taken

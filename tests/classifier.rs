@@ -204,7 +204,7 @@ fn decided_in_view(f: &[f32; 7], label: Label) -> bool {
     let right = f[..3].iter().cloned().fold(0.0, f32::max);
     let seen = match label {
         Label::Left | Label::Right => (left - right).abs() >= 0.1,
-        Label::Blocked => left.max(right).max(f[3]) >= 0.85,
+        Label::Blocked => f.iter().any(|&v| v >= 0.85),
         Label::Straight => true,
     };
     shifted(-0.1) == label && shifted(0.1) == label && seen
