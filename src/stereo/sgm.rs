@@ -540,7 +540,7 @@ fn band_generic<V: Lanes>(ctx: &Ctx, band: &mut Band, out: &mut [f32], kind: &mu
         };
         // SAFETY: every buffer has the sizes `pass_row` indexes (set up in `new`).
         unsafe {
-            pass_row::<V>(
+            pass_row_any::<V>(
                 w,
                 d,
                 &band.cost,
@@ -586,7 +586,7 @@ fn band_generic<V: Lanes>(ctx: &Ctx, band: &mut Band, out: &mut [f32], kind: &mu
         let i = (y - rows.start) * w * d;
         // SAFETY: as above.
         unsafe {
-            pass_row::<V>(
+            pass_row_any::<V>(
                 w,
                 d,
                 &band.cost,
@@ -757,6 +757,43 @@ fn cost_row_np<V: Lanes, const NP: usize>(
     }
 }
 
+/// [`pass_row`] with the horizontal paths in registers where `d` is 1, 2, 4 or 8 byte vectors
+/// (32..256 disparities with AVX2, 16..128 with 16-byte vectors), else in memory.
+///
+/// # Safety
+/// As [`pass_row`].
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+unsafe fn pass_row_any<V: Lanes>(
+    w: usize,
+    d: usize,
+    cost: &[u8],
+    prev: &[Vec<u8>; 3],
+    cur: &mut [Vec<u8>; 3],
+    minprev: &[Vec<u8>; 3],
+    mincur: &mut [Vec<u8>; 3],
+    h: Option<&mut [Vec<u8>; 2]>,
+    p1: u8,
+    p2: u8,
+    narrow: bool,
+    sum: &mut [u16],
+    init: Option<&[u16]>,
+) {
+    let a = (w, d, cost, prev, cur, minprev, mincur, h, p1, p2, narrow, sum, init);
+    macro_rules! go {
+        ($nk:literal) => {
+            unsafe { pass_row::<V, $nk>(a.0, a.1, a.2, a.3, a.4, a.5, a.6, a.7, a.8, a.9, a.10, a.11, a.12) }
+        };
+    }
+    match d / <V::Bytes as ByteLanes>::LANES {
+        1 => go!(1),
+        2 => go!(2),
+        4 => go!(4),
+        8 => go!(8),
+        _ => go!(0),
+    }
+}
+
 /// One row of path aggregation: the three directions from the previous row (`prev`, by
 /// predecessor offsets -1, 0, +1 in x) and, when `h` is given, left-to-right and right-to-left.
 /// `sum = init + sum of the path costs` (`init` = 0 when `None`). `narrow`: two path costs
@@ -766,10 +803,17 @@ fn cost_row_np<V: Lanes, const NP: usize>(
 /// # Safety
 /// `cost`, `sum` and `init` hold `w * d` values; `prev`/`cur` hold `(w + 2) * (d + 2 * PAD)`;
 /// `minprev`/`mincur` hold `w + 2`; `h` holds two vectors of `d + 2 * PAD`; `d` is a multiple of
-/// the byte vector width.
+/// the byte vector width, and `d` = `NK` byte vectors where `NK > 0`.
+///
+/// `NK > 0` keeps the horizontal paths' previous vector in registers (`NK` chunks), its `d - 1`
+/// and `d + 1` neighbours made by lane shifts and its minimum splatted in the vector unit.
+/// `NK = 0` keeps it in `h` and reloads it at offsets -1 and +1: a load that straddles the
+/// store just made cannot be forwarded from it, and that stall sat on the horizontal paths'
+/// pixel-to-pixel dependency chain (the right-to-left loop was ~a quarter of the matcher's time
+/// before, at 320x240 with 64 disparities). Both give identical results.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-unsafe fn pass_row<V: Lanes>(
+unsafe fn pass_row<V: Lanes, const NK: usize>(
     w: usize,
     d: usize,
     cost: &[u8],
@@ -788,8 +832,11 @@ unsafe fn pass_row<V: Lanes>(
     let ds = d + 2 * PAD;
     let bl = <B<V> as ByteLanes>::LANES;
     let l = V::LANES;
-    let nk = d / bl;
+    let nk = if NK > 0 { NK } else { d / bl };
+    debug_assert_eq!(nk * bl, d);
     let vp1 = B::<V>::splat(p1);
+    let vp2 = B::<V>::splat(p2);
+    let big = B::<V>::splat(BIG);
     let c = cost.as_ptr();
     let s = sum.as_mut_ptr();
     let pp = [prev[0].as_ptr(), prev[1].as_ptr(), prev[2].as_ptr()];
@@ -805,6 +852,10 @@ unsafe fn pass_row<V: Lanes>(
         None => (std::ptr::null_mut(), std::ptr::null_mut()),
     };
     let mut hmin_prev = 0u8;
+    // Register state (NK > 0): the previous pixel's horizontal vectors and their minimum.
+    let mut hv = [B::<V>::splat(0); NK];
+    let mut hn = [B::<V>::splat(0); NK];
+    let mut hmv = B::<V>::splat(0);
 
     // One path step: new path costs of a pixel from its predecessor's vector `pb` (pointing at
     // the chunk's first disparity) and the predecessor's minimum `mp` (`mp2` = mp + P2).
@@ -815,6 +866,13 @@ unsafe fn pass_row<V: Lanes>(
             let b = Bv::load(pb.sub(1)).min(Bv::load(pb.add(1))).adds(vp1);
             cv.adds(a.min(b).min(mp2).subs(mp))
         }
+    }
+    // The same step from the predecessor's chunk `a` and its neighbouring chunks (`big` beyond
+    // the ends).
+    #[inline(always)]
+    fn step_regs<Bv: ByteLanes>(cv: Bv, a: Bv, below: Bv, above: Bv, mp: Bv, mp2: Bv, vp1: Bv) -> Bv {
+        let b = a.shift_up(below).min(a.shift_down(above)).adds(vp1);
+        cv.adds(a.min(b).min(mp2).subs(mp))
     }
 
     unsafe {
@@ -827,8 +885,14 @@ unsafe fn pass_row<V: Lanes>(
                 mp[dir] = B::<V>::splat(m);
                 mp2[dir] = B::<V>::splat(m.saturating_add(p2));
             }
-            let hm = B::<V>::splat(hmin_prev);
-            let hm2 = B::<V>::splat(hmin_prev.saturating_add(p2));
+            let (hm, hm2) = if NK > 0 {
+                (hmv, hmv.adds(vp2))
+            } else {
+                (
+                    B::<V>::splat(hmin_prev),
+                    B::<V>::splat(hmin_prev.saturating_add(p2)),
+                )
+            };
             for k in 0..nk {
                 let off = PAD + k * bl;
                 let cv = B::<V>::load(c.add(x * d + k * bl));
@@ -849,8 +913,17 @@ unsafe fn pass_row<V: Lanes>(
                     lvs[dir] = lv;
                 }
                 if has_h {
-                    let lv = step(cv, hp.add(off), hm, hm2, vp1);
-                    lv.store(hc.add(off));
+                    let lv = if NK > 0 {
+                        let below = if k > 0 { hv[k - 1] } else { big };
+                        let above = if k + 1 < NK { hv[k + 1] } else { big };
+                        let lv = step_regs(cv, hv[k], below, above, hm, hm2, vp1);
+                        hn[k] = lv;
+                        lv
+                    } else {
+                        let lv = step(cv, hp.add(off), hm, hm2, vp1);
+                        lv.store(hc.add(off));
+                        lv
+                    };
                     mn[3] = mn[3].min(lv);
                     lvs[3] = lv;
                 }
@@ -874,33 +947,63 @@ unsafe fn pass_row<V: Lanes>(
                 mincur[dir][x + 1] = mn[dir].hmin();
             }
             if has_h {
-                hmin_prev = mn[3].hmin();
-                std::mem::swap(&mut hp, &mut hc);
+                if NK > 0 {
+                    hv = hn;
+                    hmv = mn[3].hmin_splat();
+                } else {
+                    hmin_prev = mn[3].hmin();
+                    std::mem::swap(&mut hp, &mut hc);
+                }
             }
         }
         if !has_h {
             return;
         }
         // Right to left.
-        std::slice::from_raw_parts_mut(hp.add(PAD), d).fill(0);
-        hmin_prev = 0;
+        if NK > 0 {
+            hv = [B::<V>::splat(0); NK];
+            hmv = B::<V>::splat(0);
+        } else {
+            std::slice::from_raw_parts_mut(hp.add(PAD), d).fill(0);
+            hmin_prev = 0;
+        }
         for x in (0..w).rev() {
-            let hm = B::<V>::splat(hmin_prev);
-            let hm2 = B::<V>::splat(hmin_prev.saturating_add(p2));
+            let (hm, hm2) = if NK > 0 {
+                (hmv, hmv.adds(vp2))
+            } else {
+                (
+                    B::<V>::splat(hmin_prev),
+                    B::<V>::splat(hmin_prev.saturating_add(p2)),
+                )
+            };
             let mut mn = B::<V>::splat(0xff);
             for k in 0..nk {
                 let off = PAD + k * bl;
                 let cv = B::<V>::load(c.add(x * d + k * bl));
-                let lv = step(cv, hp.add(off), hm, hm2, vp1);
-                lv.store(hc.add(off));
+                let lv = if NK > 0 {
+                    let below = if k > 0 { hv[k - 1] } else { big };
+                    let above = if k + 1 < NK { hv[k + 1] } else { big };
+                    let lv = step_regs(cv, hv[k], below, above, hm, hm2, vp1);
+                    hn[k] = lv;
+                    lv
+                } else {
+                    let lv = step(cv, hp.add(off), hm, hm2, vp1);
+                    lv.store(hc.add(off));
+                    lv
+                };
                 mn = mn.min(lv);
                 let sp = s.add(x * d + k * bl);
                 let (a, b) = V::widen(lv);
                 V::load(sp).add(a).store(sp);
                 V::load(sp.add(l)).add(b).store(sp.add(l));
             }
-            hmin_prev = mn.hmin();
-            std::mem::swap(&mut hp, &mut hc);
+            if NK > 0 {
+                hv = hn;
+                hmv = mn.hmin_splat();
+            } else {
+                hmin_prev = mn.hmin();
+                std::mem::swap(&mut hp, &mut hc);
+            }
         }
     }
 }

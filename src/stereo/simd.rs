@@ -150,6 +150,17 @@ pub trait ByteLanes: Copy {
     fn hmin(self) -> u8;
     /// Wrapping add.
     fn add(self, o: Self) -> Self;
+    /// The lanes moved one up: lane `i` = `self[i - 1]`, lane 0 = `prev[LANES - 1]` (a path
+    /// vector's values at `d - 1`, `prev` being the chunk below).
+    fn shift_up(self, prev: Self) -> Self;
+    /// The lanes moved one down: lane `i` = `self[i + 1]`, the last lane = `next[0]` (the values
+    /// at `d + 1`, `next` being the chunk above).
+    fn shift_down(self, next: Self) -> Self;
+    /// The minimum over the lanes in every lane (`splat(hmin())`, without leaving the vector
+    /// registers where the backend can).
+    fn hmin_splat(self) -> Self {
+        Self::splat(self.hmin())
+    }
     /// Lane `i` = number of bits that differ between `a` and `b[i]` (0..=8): one byte plane
     /// of census Hamming distances.
     /// # Safety
@@ -278,6 +289,18 @@ impl ByteLanes for ScalarBytes {
     #[inline(always)]
     fn add(self, o: Self) -> Self {
         ScalarBytes(std::array::from_fn(|i| self.0[i].wrapping_add(o.0[i])))
+    }
+    #[inline(always)]
+    fn shift_up(self, prev: Self) -> Self {
+        ScalarBytes(std::array::from_fn(|i| {
+            if i == 0 { prev.0[15] } else { self.0[i - 1] }
+        }))
+    }
+    #[inline(always)]
+    fn shift_down(self, next: Self) -> Self {
+        ScalarBytes(std::array::from_fn(|i| {
+            if i == 15 { next.0[0] } else { self.0[i + 1] }
+        }))
     }
     #[inline(always)]
     unsafe fn xor_popcnt(a: Self, b: *const u8) -> Self {
@@ -418,6 +441,14 @@ mod x86 {
         #[inline(always)]
         fn add(self, o: Self) -> Self {
             unsafe { Sse2Bytes(_mm_add_epi8(self.0, o.0)) }
+        }
+        #[inline(always)]
+        fn shift_up(self, prev: Self) -> Self {
+            unsafe { Sse2Bytes(_mm_or_si128(_mm_slli_si128(self.0, 1), _mm_srli_si128(prev.0, 15))) }
+        }
+        #[inline(always)]
+        fn shift_down(self, next: Self) -> Self {
+            unsafe { Sse2Bytes(_mm_or_si128(_mm_srli_si128(self.0, 1), _mm_slli_si128(next.0, 15))) }
         }
         #[inline(always)]
         unsafe fn xor_popcnt(a: Self, b: *const u8) -> Self {
@@ -568,6 +599,41 @@ mod x86 {
             unsafe { Avx2Bytes(_mm256_add_epi8(self.0, o.0)) }
         }
         #[inline(always)]
+        fn shift_up(self, prev: Self) -> Self {
+            unsafe {
+                // As `Avx2::shift_in`: t = (prev.hi, self.lo) by an extract and an insert.
+                let t = _mm256_inserti128_si256(
+                    _mm256_castsi128_si256(_mm256_extracti128_si256(prev.0, 1)),
+                    _mm256_castsi256_si128(self.0),
+                    1,
+                );
+                Avx2Bytes(_mm256_alignr_epi8(self.0, t, 15))
+            }
+        }
+        #[inline(always)]
+        fn shift_down(self, next: Self) -> Self {
+            unsafe {
+                // t = (self.hi, next.lo); each half of the result is (t:self) shifted by a byte.
+                let t = _mm256_inserti128_si256(
+                    _mm256_castsi128_si256(_mm256_extracti128_si256(self.0, 1)),
+                    _mm256_castsi256_si128(next.0),
+                    1,
+                );
+                Avx2Bytes(_mm256_alignr_epi8(t, self.0, 1))
+            }
+        }
+        #[inline(always)]
+        fn hmin_splat(self) -> Self {
+            unsafe {
+                // Both halves, then 64-, 32-, 16- and 8-bit swaps within each half.
+                let m = _mm256_min_epu8(self.0, _mm256_permute2x128_si256(self.0, self.0, 1));
+                let m = _mm256_min_epu8(m, _mm256_shuffle_epi32(m, 0b01_00_11_10));
+                let m = _mm256_min_epu8(m, _mm256_shuffle_epi32(m, 0b10_11_00_01));
+                let m = _mm256_min_epu8(m, _mm256_alignr_epi8(m, m, 2));
+                Avx2Bytes(_mm256_min_epu8(m, _mm256_alignr_epi8(m, m, 1)))
+            }
+        }
+        #[inline(always)]
         unsafe fn xor_popcnt(a: Self, b: *const u8) -> Self {
             // Bit counts of both nibbles by table lookup (one byte shuffle each).
             unsafe {
@@ -701,6 +767,18 @@ mod arm {
             unsafe { NeonBytes(vaddq_u8(self.0, o.0)) }
         }
         #[inline(always)]
+        fn shift_up(self, prev: Self) -> Self {
+            unsafe { NeonBytes(vextq_u8(prev.0, self.0, 15)) }
+        }
+        #[inline(always)]
+        fn shift_down(self, next: Self) -> Self {
+            unsafe { NeonBytes(vextq_u8(self.0, next.0, 1)) }
+        }
+        #[inline(always)]
+        fn hmin_splat(self) -> Self {
+            unsafe { NeonBytes(vdupq_n_u8(vminvq_u8(self.0))) }
+        }
+        #[inline(always)]
         unsafe fn xor_popcnt(a: Self, b: *const u8) -> Self {
             unsafe { NeonBytes(vcntq_u8(veorq_u8(a.0, vld1q_u8(b)))) }
         }
@@ -811,6 +889,22 @@ mod tests {
                     assert_eq!(ob[i] as u32, (a[i] ^ w[i]).count_ones(), "lane {i}");
                 }
             }
+            // Shifts across the chunk boundary, and the splatted minimum.
+            x.shift_up(y).store(ob.as_mut_ptr());
+            assert_eq!(ob[0], bytes[2 * nb - 1]);
+            assert!((1..nb).all(|i| ob[i] == bytes[i - 1]), "shift_up");
+            x.shift_down(y).store(ob.as_mut_ptr());
+            assert_eq!(ob[nb - 1], bytes[nb]);
+            assert!((0..nb - 1).all(|i| ob[i] == bytes[i + 1]), "shift_down");
+            for pos in [0, 3, nb / 2 - 1, nb / 2, nb - 1] {
+                let mut z = vec![200u8; nb];
+                z[pos] = 17;
+                z[(pos + 5) % nb] = 18;
+                V::Bytes::load(z.as_ptr()).hmin_splat().store(ob.as_mut_ptr());
+                assert!(ob.iter().all(|&v| v == 17), "hmin_splat, minimum in lane {pos}");
+            }
+            x.hmin_splat().store(ob.as_mut_ptr());
+            assert!(ob.iter().all(|&v| v == x.hmin()));
             let all: Vec<u8> = (0..nb).map(|i| if i % 3 == 0 { 0xff } else { 0 }).collect();
             V::Bytes::xor_popcnt(V::Bytes::splat(0), all.as_ptr()).store(ob.as_mut_ptr());
             assert!((0..nb).all(|i| ob[i] == if i % 3 == 0 { 8 } else { 0 }));
