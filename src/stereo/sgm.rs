@@ -779,10 +779,16 @@ unsafe fn pass_row_any<V: Lanes>(
     sum: &mut [u16],
     init: Option<&[u16]>,
 ) {
-    let a = (w, d, cost, prev, cur, minprev, mincur, h, p1, p2, narrow, sum, init);
+    let a = (
+        w, d, cost, prev, cur, minprev, mincur, h, p1, p2, narrow, sum, init,
+    );
     macro_rules! go {
         ($nk:literal) => {
-            unsafe { pass_row::<V, $nk>(a.0, a.1, a.2, a.3, a.4, a.5, a.6, a.7, a.8, a.9, a.10, a.11, a.12) }
+            unsafe {
+                pass_row::<V, $nk>(
+                    a.0, a.1, a.2, a.3, a.4, a.5, a.6, a.7, a.8, a.9, a.10, a.11, a.12,
+                )
+            }
         };
     }
     match d / <V::Bytes as ByteLanes>::LANES {
@@ -870,7 +876,15 @@ unsafe fn pass_row<V: Lanes, const NK: usize>(
     // The same step from the predecessor's chunk `a` and its neighbouring chunks (`big` beyond
     // the ends).
     #[inline(always)]
-    fn step_regs<Bv: ByteLanes>(cv: Bv, a: Bv, below: Bv, above: Bv, mp: Bv, mp2: Bv, vp1: Bv) -> Bv {
+    fn step_regs<Bv: ByteLanes>(
+        cv: Bv,
+        a: Bv,
+        below: Bv,
+        above: Bv,
+        mp: Bv,
+        mp2: Bv,
+        vp1: Bv,
+    ) -> Bv {
         let b = a.shift_up(below).min(a.shift_down(above)).adds(vp1);
         cv.adds(a.min(b).min(mp2).subs(mp))
     }
@@ -1273,6 +1287,105 @@ fn finish_pixels(ctx: &Ctx, sc: &mut RowScratch, out: &mut [f32], kind: &mut [u8
 
 #[cfg(test)]
 mod tests {
+    use super::*;
+
+    /// One row of aggregation by `pass_row::<V, NK>`: the sums, the three vertical paths'
+    /// vectors and minima, from random costs and a random previous row.
+    fn aggregate_row<V: Lanes, const NK: usize>(
+        w: usize,
+        d: usize,
+        seed: u32,
+        init: bool,
+    ) -> (Vec<u16>, [Vec<u8>; 3], [Vec<u8>; 3]) {
+        let ds = d + 2 * PAD;
+        let mut s = seed;
+        let mut rnd = move || {
+            s = s.wrapping_mul(1_103_515_245).wrapping_add(12345);
+            (s >> 16) as u8
+        };
+        // Costs up to a 32-bit census's 32; previous path costs up to 32 + P2.
+        let cost: Vec<u8> = (0..w * d).map(|_| rnd() % 33).collect();
+        let mut prev: [Vec<u8>; 3] = std::array::from_fn(|_| vec![0u8; (w + 2) * ds]);
+        let mut minprev: [Vec<u8>; 3] = std::array::from_fn(|_| vec![0u8; w + 2]);
+        for (p, m) in prev.iter_mut().zip(minprev.iter_mut()) {
+            for x in 1..=w {
+                let v = &mut p[x * ds + PAD..x * ds + PAD + d];
+                for e in v.iter_mut() {
+                    *e = rnd() % 113;
+                }
+                m[x] = *v.iter().min().unwrap();
+            }
+            set_sentinels(p, w, d, ds);
+        }
+        let mut cur: [Vec<u8>; 3] = std::array::from_fn(|_| vec![0u8; (w + 2) * ds]);
+        for c in cur.iter_mut() {
+            set_sentinels(c, w, d, ds);
+        }
+        let mut mincur: [Vec<u8>; 3] = std::array::from_fn(|_| vec![0u8; w + 2]);
+        let mut h: [Vec<u8>; 2] = std::array::from_fn(|_| {
+            let mut v = vec![0u8; ds];
+            v[PAD - 1] = BIG;
+            v[PAD + d] = BIG;
+            v
+        });
+        let start: Vec<u16> = (0..w * d).map(|i| (i % 500) as u16).collect();
+        let mut sum = vec![0u16; w * d];
+        // SAFETY: every buffer has the sizes pass_row requires.
+        unsafe {
+            pass_row::<V, NK>(
+                w,
+                d,
+                &cost,
+                &prev,
+                &mut cur,
+                &minprev,
+                &mut mincur,
+                Some(&mut h),
+                7,
+                80,
+                true,
+                &mut sum,
+                init.then_some(&start[..]),
+            );
+        }
+        (sum, cur, mincur)
+    }
+
+    /// The horizontal paths in registers (`NK > 0`) give exactly what the in-memory version
+    /// gives, for every backend this CPU has.
+    #[test]
+    fn register_and_memory_horizontal_paths_agree() {
+        fn check<V: Lanes, const NK: usize>() {
+            let d = NK * <V::Bytes as ByteLanes>::LANES;
+            for (seed, init) in [(1, false), (2, true), (3, false)] {
+                let a = aggregate_row::<V, NK>(37, d, seed, init);
+                let b = aggregate_row::<V, 0>(37, d, seed, init);
+                assert!(a == b, "NK {NK}, d {d}, seed {seed}");
+            }
+        }
+        check::<Scalar, 2>();
+        check::<Scalar, 4>();
+        #[cfg(target_arch = "x86_64")]
+        {
+            check::<crate::stereo::simd::Sse2, 4>();
+            if Backend::Avx2.is_available() {
+                #[target_feature(enable = "avx2,popcnt")]
+                unsafe fn avx2() {
+                    check::<crate::stereo::simd::Avx2, 1>();
+                    check::<crate::stereo::simd::Avx2, 2>();
+                    check::<crate::stereo::simd::Avx2, 4>();
+                }
+                // SAFETY: AVX2 is present.
+                unsafe { avx2() };
+            }
+        }
+        #[cfg(target_arch = "aarch64")]
+        {
+            check::<crate::stereo::simd::Neon, 4>();
+            check::<crate::stereo::simd::Neon, 8>();
+        }
+    }
+
     #[test]
     fn flat_rows_match_a_direct_check() {
         // Rows with runs of equal census strings of many lengths, against the definition:

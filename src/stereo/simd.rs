@@ -444,11 +444,21 @@ mod x86 {
         }
         #[inline(always)]
         fn shift_up(self, prev: Self) -> Self {
-            unsafe { Sse2Bytes(_mm_or_si128(_mm_slli_si128(self.0, 1), _mm_srli_si128(prev.0, 15))) }
+            unsafe {
+                Sse2Bytes(_mm_or_si128(
+                    _mm_slli_si128(self.0, 1),
+                    _mm_srli_si128(prev.0, 15),
+                ))
+            }
         }
         #[inline(always)]
         fn shift_down(self, next: Self) -> Self {
-            unsafe { Sse2Bytes(_mm_or_si128(_mm_srli_si128(self.0, 1), _mm_slli_si128(next.0, 15))) }
+            unsafe {
+                Sse2Bytes(_mm_or_si128(
+                    _mm_srli_si128(self.0, 1),
+                    _mm_slli_si128(next.0, 15),
+                ))
+            }
         }
         #[inline(always)]
         unsafe fn xor_popcnt(a: Self, b: *const u8) -> Self {
@@ -900,8 +910,13 @@ mod tests {
                 let mut z = vec![200u8; nb];
                 z[pos] = 17;
                 z[(pos + 5) % nb] = 18;
-                V::Bytes::load(z.as_ptr()).hmin_splat().store(ob.as_mut_ptr());
-                assert!(ob.iter().all(|&v| v == 17), "hmin_splat, minimum in lane {pos}");
+                V::Bytes::load(z.as_ptr())
+                    .hmin_splat()
+                    .store(ob.as_mut_ptr());
+                assert!(
+                    ob.iter().all(|&v| v == 17),
+                    "hmin_splat, minimum in lane {pos}"
+                );
             }
             x.hmin_splat().store(ob.as_mut_ptr());
             assert!(ob.iter().all(|&v| v == x.hmin()));
