@@ -5,7 +5,8 @@
 //! same images in the same run through `deploy/stereo/opencv_sgbm.py` when Python with OpenCV
 //! is available (`NAVCAM_PYTHON`, default `/root/venv/bin/python`, else `python3`).
 //!
-//! Times: median wall-clock milliseconds over `NAVCAM_BENCH_REPEAT` runs (default 15) and the
+//! Times: median wall-clock milliseconds over `NAVCAM_BENCH_REPEAT` runs (default 15, after at
+//! least 0.3 s of warm-up runs) and the
 //! thread CPU time per run (robust to a shared machine; equal to wall time when it is quiet).
 //! Prints a table and one JSON line per measurement. The load average is printed first.
 
@@ -59,7 +60,14 @@ fn bench(case: &Case, label: &str, config: MatcherConfig, repeat: usize) -> serd
     let threads = config.sgm.threads;
     let mut m = StereoMatcher::new(w, h, config).unwrap();
     let mut out = FloatMap::new(w, h);
-    m.compute(&case.left, &case.right, &mut out).unwrap(); // warm-up
+    // Warm-up: at least 3 runs and 0.3 s, so that the clock and the caches have settled (with
+    // one warm-up run, the first case's 15-run median measured 7.5 ms where 200 runs gave 4.8).
+    let warm = Instant::now();
+    let mut n = 0;
+    while n < 3 || warm.elapsed().as_secs_f64() < 0.3 {
+        m.compute(&case.left, &case.right, &mut out).unwrap();
+        n += 1;
+    }
     let (mut wall, mut cpu) = (Vec::new(), Vec::new());
     for _ in 0..repeat {
         let (t, c) = (
