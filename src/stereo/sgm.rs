@@ -25,16 +25,18 @@
 //! 8.6 %, and on the simulator sessions (`cargo bench --bench stereo_sim`) it gives the better
 //! free space (median error 0.57 m against 0.75 m).
 //!
-//! Speed (320x240, 64 disparities, 5 paths, one thread, AMD EPYC Zen 1 at 2 GHz, where a
-//! 256-bit operation costs two 128-bit micro-ops, so AVX2 and SSE2 aggregate about equally
-//! fast): `navcam disparity --repeat 100` on a quiet machine takes 9.2 ms of thread CPU per
-//! frame, 7.9 ms with `--no-fill` (8.9 and 7.6 ms before the flat-cost check below; the two
-//! builds measured side by side differ by ~0.1 ms, the rest is the machine). `perf record`
-//! over 300 runs, before that check, split it: the matcher's bands
-//! (costs, aggregation, winners) 71.9 %, hole filling 15.1 % and speckle removal 7.8 %
-//! ([`super::post`]), the census 3.3 %. Within a band, path aggregation takes ~45 %, the winner
-//! step ~25 % and the costs ~17 % (measured by the stage). The aggregation is close to the
-//! machine's vector throughput for 5 paths x 64 disparities; dropping a path (4 paths) was
+//! Speed (320x240, 64 disparities, 5 paths, one thread, `taskset -c 1`, quiet; stop 18's
+//! machine, an AMD EPYC of CPU family 25 with AVX2): `navcam disparity --repeat 300` takes
+//! 5.7-5.8 ms per frame on the committed session frame `sim-walk-doorway/000000` (4.7 ms with
+//! `--no-fill`) and 4.8 ms on `cargo bench --bench stereo`'s rendered scene; the build before the
+//! register-resident horizontal paths (`pass_row`) took 6.8 and 5.9 ms on the same frames in
+//! the same minutes, with identical output (36 PFMs compared byte for byte: three sessions,
+//! 5 and 8 paths, 64 and 128 disparities, Middlebury with 1 and 2 threads). `perf record` over
+//! 1,000 runs of the session frame now splits it: the matcher's bands (costs, aggregation,
+//! winners) 66 %, speckle removal 12 % and hole filling 16.5 % ([`super::post`]), the census
+//! 2.6 %. Before the change the right-to-left loop alone was about a quarter of the bands'
+//! time, stalled on reloading the vector it had just stored at offsets -1 and +1. (Stops 12-17
+//! measured 9.2-9.9 ms on their machines, before the change.) Dropping a path (4 paths) was
 //! tried and gave obstacle overestimates beyond 0.2 m on the simulator sessions.
 //!
 //! **Flat costs.** Where every right pixel a left pixel could match has the same census string
