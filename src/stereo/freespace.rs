@@ -52,7 +52,8 @@
 //! floor matched a pixel too near, and clamping for them put far obstacles at the blind zone's
 //! edge. On the `stereo_sim` bench's sets that took the median error over every frame from
 //! 0.139 / 0.180 / 0.263 / 0.187 m to 0.107 / 0.168 / 0.223 / 0.145 m (committed sessions;
-//! fresh seeds 2000, 2100, 2200). The agent keeps the cautious clamp (`seen_obstacles`): given the estimate, `navcam
+//! fresh seeds 2000, 2100, 2200, as stop 16 had them; the worlds this build writes for those
+//! seeds give 0.106 / 0.214 / 0.131 m, README). The agent keeps the cautious clamp (`seen_obstacles`): given the estimate, `navcam
 //! sim drive` collided 4 times in 150 worlds instead of 2.
 
 use super::floor::FloorFit;
