@@ -384,22 +384,22 @@ impl HoleFiller {
             let (dr, gr, kr) = (&mut data[r..r + w], &g[r..r + w], &kind[r..r + w]);
             let (kd, vd) = (&keys[r..r + w], &valid[r..r + w]);
             {
+                // Zipped iterators: no bounds checks, and no reload of the output vectors'
+                // pointers after each store (indexing here cost half of the filler's own time).
                 let [hr, hl] = &mut self.horiz_k;
                 let [hrg, hlg] = &mut self.horiz_g;
                 let (mut lk, mut lg) = (NONE, 0u8);
-                for x in 0..w {
-                    hl[x] = lk;
-                    hlg[x] = lg;
-                    if kd[x] != NONE {
-                        (lk, lg) = (kd[x], gr[x]);
+                for (((o, og), &k), &g) in hl.iter_mut().zip(hlg.iter_mut()).zip(kd).zip(gr) {
+                    (*o, *og) = (lk, lg);
+                    if k != NONE {
+                        (lk, lg) = (k, g);
                     }
                 }
                 let (mut lk, mut lg) = (NONE, 0u8);
-                for x in (0..w).rev() {
-                    hr[x] = lk;
-                    hrg[x] = lg;
-                    if kd[x] != NONE {
-                        (lk, lg) = (kd[x], gr[x]);
+                for (((o, og), &k), &g) in hr.iter_mut().zip(hrg.iter_mut()).zip(kd).zip(gr).rev() {
+                    (*o, *og) = (lk, lg);
+                    if k != NONE {
+                        (lk, lg) = (k, g);
                     }
                 }
             }
