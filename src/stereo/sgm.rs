@@ -27,16 +27,17 @@
 //!
 //! Speed (320x240, 64 disparities, 5 paths, one thread, `taskset -c 1`, quiet; stop 18's
 //! machine, an AMD EPYC of CPU family 25 with AVX2): `navcam disparity --repeat 300` takes
-//! 5.7-5.8 ms per frame on the committed session frame `sim-walk-doorway/000000` (4.7 ms with
-//! `--no-fill`) and 4.8 ms on `cargo bench --bench stereo`'s rendered scene; the build before the
-//! register-resident horizontal paths (`pass_row`) took 6.8 and 5.9 ms on the same frames in
-//! the same minutes, with identical output (36 PFMs compared byte for byte: three sessions,
-//! 5 and 8 paths, 64 and 128 disparities, Middlebury with 1 and 2 threads). `perf record` over
-//! 1,000 runs of the session frame now splits it: the matcher's bands (costs, aggregation,
-//! winners) 66 %, speckle removal 12 % and hole filling 16.5 % ([`super::post`]), the census
-//! 2.6 %. Before the change the right-to-left loop alone was about a quarter of the bands'
-//! time, stalled on reloading the vector it had just stored at offsets -1 and +1. (Stops 12-17
-//! measured 9.2-9.9 ms on their machines, before the change.) Dropping a path (4 paths) was
+//! 5.6-5.7 ms per frame on the committed session frame `sim-walk-doorway/000000` (4.7 ms with
+//! `--no-fill`) and 4.8-4.9 ms on `cargo bench --bench stereo`'s rendered scene; the build
+//! before stop 18's two changes (the register-resident horizontal paths of `pass_row`, and
+//! the hole filler's scans) took 6.9 and 6.0 ms on the same frames in the same minutes, with
+//! identical output (36 PFMs compared byte for byte: three sessions, 5 and 8 paths, 64 and 128
+//! disparities, Middlebury with 1 and 2 threads). `perf record` over 1,000 runs of the session
+//! frame now splits it: the matcher's bands (costs, aggregation, winners) 68 %, speckle
+//! removal 12 % and hole filling 14 % ([`super::post`]), the census 2.6 %. Before, the
+//! right-to-left loop alone was about a quarter of the bands' time, stalled on reloading the
+//! vector it had just stored at offsets -1 and +1. (Stops 12-17 measured 9.2-9.9 ms on their
+//! machines.) Dropping a path (4 paths) was
 //! tried and gave obstacle overestimates beyond 0.2 m on the simulator sessions.
 //!
 //! **Flat costs.** Where every right pixel a left pixel could match has the same census string
