@@ -635,7 +635,8 @@ mod x86 {
         #[inline(always)]
         fn hmin_splat(self) -> Self {
             unsafe {
-                // Both halves, then 64-, 32-, 16- and 8-bit swaps within each half.
+                // Both halves; then the 64- and 32-bit swaps make the four dwords of each half
+                // equal, so rotating the half by 2 bytes and by 1 byte finishes the minimum.
                 let m = _mm256_min_epu8(self.0, _mm256_permute2x128_si256(self.0, self.0, 1));
                 let m = _mm256_min_epu8(m, _mm256_shuffle_epi32(m, 0b01_00_11_10));
                 let m = _mm256_min_epu8(m, _mm256_shuffle_epi32(m, 0b10_11_00_01));
