@@ -190,6 +190,28 @@ fn bad_arguments_are_reported() {
     ]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("at least 1"));
+    // A second data set into the same directory is refused (old samples would stay beside
+    // the new ones), and the first one's files are left as they were.
+    let recs = dataset(tmp.path(), "3");
+    let labels = std::fs::read_to_string(tmp.path().join("labels.jsonl")).unwrap();
+    let out = navcam(&[
+        "sim",
+        "dataset",
+        "--out",
+        tmp.path().to_str().unwrap(),
+        "--n",
+        "8",
+        "--size",
+        "160x120",
+    ]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("already holds files"), "{err}");
+    assert_eq!(
+        std::fs::read_to_string(tmp.path().join("labels.jsonl")).unwrap(),
+        labels
+    );
+    assert!(tmp.path().join(&recs[0].left).exists());
 }
 
 #[test]

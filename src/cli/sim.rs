@@ -54,6 +54,8 @@ fn rig_of(size: (u32, u32)) -> Rig {
 
 #[derive(clap::Args)]
 struct DatasetArgs {
+    /// Output directory: class folders `Left/ Straight/ Right/ Blocked/` and `labels.jsonl`
+    /// (class folders that already hold files are refused).
     #[arg(long)]
     out: PathBuf,
     /// Number of samples.

@@ -325,6 +325,19 @@ pub fn generate_dataset(
         let p = p.to_owned();
         move |source| SimError::Io { path: p, source }
     };
+    // A class folder must start empty: samples of an earlier run would stay beside the new
+    // ones, some under another label (stop 18 trained on such a mix by accident).
+    for l in Label::ALL {
+        let d = out.join(l.name());
+        let occupied = std::fs::read_dir(&d).is_ok_and(|mut e| e.next().is_some());
+        if occupied {
+            return Err(SimError::Config(format!(
+                "{} already holds files: write a data set into a new --out directory (or remove \
+                 the old one), or earlier samples stay beside the new ones",
+                d.display()
+            )));
+        }
+    }
     for l in Label::ALL {
         let d = out.join(l.name());
         std::fs::create_dir_all(&d).map_err(io(&d))?;
