@@ -782,14 +782,12 @@ unsafe fn pass_row_any<V: Lanes>(
     sum: &mut [u16],
     init: Option<&[u16]>,
 ) {
-    let a = (
-        w, d, cost, prev, cur, minprev, mincur, h, p1, p2, narrow, sum, init,
-    );
+    // One arm runs, so each may move `h`.
     macro_rules! go {
         ($nk:literal) => {
             unsafe {
                 pass_row::<V, $nk>(
-                    a.0, a.1, a.2, a.3, a.4, a.5, a.6, a.7, a.8, a.9, a.10, a.11, a.12,
+                    w, d, cost, prev, cur, minprev, mincur, h, p1, p2, narrow, sum, init,
                 )
             }
         };
@@ -800,6 +798,105 @@ unsafe fn pass_row_any<V: Lanes>(
         4 => go!(4),
         8 => go!(8),
         _ => go!(0),
+    }
+}
+
+/// A horizontal path's previous pixel: its vector in registers (`NK > 0` chunks) or in two
+/// `d + 2 * PAD` buffers (`NK = 0`, previous and current, swapped per pixel), and its minimum.
+struct HPath<Bv: ByteLanes, const NK: usize> {
+    regs: [Bv; NK],
+    next: [Bv; NK],
+    min: Bv,
+    prev: *mut u8,
+    cur: *mut u8,
+    min_u8: u8,
+}
+
+impl<Bv: ByteLanes, const NK: usize> HPath<Bv, NK> {
+    /// A path entering the row: every cost 0 (the buffers' sentinels are already set). Null
+    /// buffers: no horizontal path (nothing is written).
+    ///
+    /// # Safety
+    /// Where `NK = 0`, non-null `prev` and `cur` hold `d + 2 * PAD` bytes.
+    #[inline(always)]
+    unsafe fn new(prev: *mut u8, cur: *mut u8, d: usize) -> Self {
+        if NK == 0 && !prev.is_null() {
+            // SAFETY: as the caller says.
+            unsafe { std::slice::from_raw_parts_mut(prev.add(PAD), d).fill(0) };
+        }
+        HPath {
+            regs: [Bv::splat(0); NK],
+            next: [Bv::splat(0); NK],
+            min: Bv::splat(0),
+            prev,
+            cur,
+            min_u8: 0,
+        }
+    }
+
+    /// The previous pixel's minimum and minimum + P2, splatted.
+    #[inline(always)]
+    fn mins(&self, vp2: Bv, p2: u8) -> (Bv, Bv) {
+        if NK > 0 {
+            (self.min, self.min.adds(vp2))
+        } else {
+            (
+                Bv::splat(self.min_u8),
+                Bv::splat(self.min_u8.saturating_add(p2)),
+            )
+        }
+    }
+
+    /// Chunk `k` (at byte offset `off` of a buffer) of this pixel's path costs from its costs
+    /// `cv` and the previous pixel's (`mins` its minimum).
+    ///
+    /// # Safety
+    /// `off` is `PAD + k * LANES` inside the buffers (`NK = 0`).
+    #[inline(always)]
+    unsafe fn step(&mut self, k: usize, off: usize, cv: Bv, (mp, mp2): (Bv, Bv), vp1: Bv) -> Bv {
+        if NK > 0 {
+            let big = Bv::splat(BIG);
+            let a = self.regs[k];
+            let below = if k > 0 { self.regs[k - 1] } else { big };
+            let above = if k + 1 < NK { self.regs[k + 1] } else { big };
+            let b = a.shift_up(below).min(a.shift_down(above)).adds(vp1);
+            let lv = cv.adds(a.min(b).min(mp2).subs(mp));
+            self.next[k] = lv;
+            lv
+        } else {
+            // SAFETY: as the caller says.
+            unsafe {
+                let lv = step(cv, self.prev.add(off), mp, mp2, vp1);
+                lv.store(self.cur.add(off));
+                lv
+            }
+        }
+    }
+
+    /// Moves on to the next pixel, `mn` being this one's minimum over its chunks.
+    #[inline(always)]
+    fn advance(&mut self, mn: Bv) {
+        if NK > 0 {
+            self.regs = self.next;
+            self.min = mn.hmin_splat();
+        } else {
+            self.min_u8 = mn.hmin();
+            std::mem::swap(&mut self.prev, &mut self.cur);
+        }
+    }
+}
+
+/// One path step: new path costs of a pixel from its predecessor's vector `pb` (pointing at the
+/// chunk's first disparity) and the predecessor's minimum `mp` (`mp2` = mp + P2).
+///
+/// # Safety
+/// `pb - 1 .. pb + LANES + 1` readable.
+#[inline(always)]
+unsafe fn step<Bv: ByteLanes>(cv: Bv, pb: *const u8, mp: Bv, mp2: Bv, vp1: Bv) -> Bv {
+    unsafe {
+        let a = Bv::load(pb);
+        let b = Bv::load(pb.sub(1)).min(Bv::load(pb.add(1))).adds(vp1);
+        cv.adds(a.min(b).min(mp2).subs(mp))
     }
 }
 
@@ -845,52 +942,18 @@ unsafe fn pass_row<V: Lanes, const NK: usize>(
     debug_assert_eq!(nk * bl, d);
     let vp1 = B::<V>::splat(p1);
     let vp2 = B::<V>::splat(p2);
-    let big = B::<V>::splat(BIG);
     let c = cost.as_ptr();
     let s = sum.as_mut_ptr();
     let pp = [prev[0].as_ptr(), prev[1].as_ptr(), prev[2].as_ptr()];
     let [c0, c1, c2] = cur;
     let cp = [c0.as_mut_ptr(), c1.as_mut_ptr(), c2.as_mut_ptr()];
     let has_h = h.is_some();
-    let (mut hp, mut hc) = match h {
-        Some(hh) => {
-            let [a, b] = hh;
-            a[PAD..PAD + d].fill(0);
-            (a.as_mut_ptr(), b.as_mut_ptr())
-        }
+    let (hp, hc) = match h {
+        Some([a, b]) => (a.as_mut_ptr(), b.as_mut_ptr()),
         None => (std::ptr::null_mut(), std::ptr::null_mut()),
     };
-    let mut hmin_prev = 0u8;
-    // Register state (NK > 0): the previous pixel's horizontal vectors and their minimum.
-    let mut hv = [B::<V>::splat(0); NK];
-    let mut hn = [B::<V>::splat(0); NK];
-    let mut hmv = B::<V>::splat(0);
-
-    // One path step: new path costs of a pixel from its predecessor's vector `pb` (pointing at
-    // the chunk's first disparity) and the predecessor's minimum `mp` (`mp2` = mp + P2).
-    #[inline(always)]
-    unsafe fn step<Bv: ByteLanes>(cv: Bv, pb: *const u8, mp: Bv, mp2: Bv, vp1: Bv) -> Bv {
-        unsafe {
-            let a = Bv::load(pb);
-            let b = Bv::load(pb.sub(1)).min(Bv::load(pb.add(1))).adds(vp1);
-            cv.adds(a.min(b).min(mp2).subs(mp))
-        }
-    }
-    // The same step from the predecessor's chunk `a` and its neighbouring chunks (`big` beyond
-    // the ends).
-    #[inline(always)]
-    fn step_regs<Bv: ByteLanes>(
-        cv: Bv,
-        a: Bv,
-        below: Bv,
-        above: Bv,
-        mp: Bv,
-        mp2: Bv,
-        vp1: Bv,
-    ) -> Bv {
-        let b = a.shift_up(below).min(a.shift_down(above)).adds(vp1);
-        cv.adds(a.min(b).min(mp2).subs(mp))
-    }
+    // SAFETY: where there is a horizontal path, both buffers hold d + 2 * PAD bytes.
+    let mut hz = unsafe { HPath::<B<V>, NK>::new(hp, hc, d) };
 
     unsafe {
         for x in 0..w {
@@ -902,14 +965,7 @@ unsafe fn pass_row<V: Lanes, const NK: usize>(
                 mp[dir] = B::<V>::splat(m);
                 mp2[dir] = B::<V>::splat(m.saturating_add(p2));
             }
-            let (hm, hm2) = if NK > 0 {
-                (hmv, hmv.adds(vp2))
-            } else {
-                (
-                    B::<V>::splat(hmin_prev),
-                    B::<V>::splat(hmin_prev.saturating_add(p2)),
-                )
-            };
+            let hm = hz.mins(vp2, p2);
             for k in 0..nk {
                 let off = PAD + k * bl;
                 let cv = B::<V>::load(c.add(x * d + k * bl));
@@ -930,17 +986,7 @@ unsafe fn pass_row<V: Lanes, const NK: usize>(
                     lvs[dir] = lv;
                 }
                 if has_h {
-                    let lv = if NK > 0 {
-                        let below = if k > 0 { hv[k - 1] } else { big };
-                        let above = if k + 1 < NK { hv[k + 1] } else { big };
-                        let lv = step_regs(cv, hv[k], below, above, hm, hm2, vp1);
-                        hn[k] = lv;
-                        lv
-                    } else {
-                        let lv = step(cv, hp.add(off), hm, hm2, vp1);
-                        lv.store(hc.add(off));
-                        lv
-                    };
+                    let lv = hz.step(k, off, cv, hm, vp1);
                     mn[3] = mn[3].min(lv);
                     lvs[3] = lv;
                 }
@@ -964,63 +1010,28 @@ unsafe fn pass_row<V: Lanes, const NK: usize>(
                 mincur[dir][x + 1] = mn[dir].hmin();
             }
             if has_h {
-                if NK > 0 {
-                    hv = hn;
-                    hmv = mn[3].hmin_splat();
-                } else {
-                    hmin_prev = mn[3].hmin();
-                    std::mem::swap(&mut hp, &mut hc);
-                }
+                hz.advance(mn[3]);
             }
         }
         if !has_h {
             return;
         }
         // Right to left.
-        if NK > 0 {
-            hv = [B::<V>::splat(0); NK];
-            hmv = B::<V>::splat(0);
-        } else {
-            std::slice::from_raw_parts_mut(hp.add(PAD), d).fill(0);
-            hmin_prev = 0;
-        }
+        let mut hz = HPath::<B<V>, NK>::new(hz.prev, hz.cur, d);
         for x in (0..w).rev() {
-            let (hm, hm2) = if NK > 0 {
-                (hmv, hmv.adds(vp2))
-            } else {
-                (
-                    B::<V>::splat(hmin_prev),
-                    B::<V>::splat(hmin_prev.saturating_add(p2)),
-                )
-            };
+            let hm = hz.mins(vp2, p2);
             let mut mn = B::<V>::splat(0xff);
             for k in 0..nk {
                 let off = PAD + k * bl;
                 let cv = B::<V>::load(c.add(x * d + k * bl));
-                let lv = if NK > 0 {
-                    let below = if k > 0 { hv[k - 1] } else { big };
-                    let above = if k + 1 < NK { hv[k + 1] } else { big };
-                    let lv = step_regs(cv, hv[k], below, above, hm, hm2, vp1);
-                    hn[k] = lv;
-                    lv
-                } else {
-                    let lv = step(cv, hp.add(off), hm, hm2, vp1);
-                    lv.store(hc.add(off));
-                    lv
-                };
+                let lv = hz.step(k, off, cv, hm, vp1);
                 mn = mn.min(lv);
                 let sp = s.add(x * d + k * bl);
                 let (a, b) = V::widen(lv);
                 V::load(sp).add(a).store(sp);
                 V::load(sp.add(l)).add(b).store(sp.add(l));
             }
-            if NK > 0 {
-                hv = hn;
-                hmv = mn.hmin_splat();
-            } else {
-                hmin_prev = mn.hmin();
-                std::mem::swap(&mut hp, &mut hc);
-            }
+            hz.advance(mn);
         }
     }
 }

@@ -319,6 +319,19 @@ mod x86 {
     use super::{ByteLanes, Lanes};
     use std::arch::x86_64::*;
 
+    /// `(a.hi, b.lo)`: the low half from `a`'s high half, the high half from `b`'s low half,
+    /// by an extract and an insert (on AMD Zen 1 `vperm2i128` costs 8 micro-ops, these 3).
+    #[inline(always)]
+    unsafe fn hi_lo(a: __m256i, b: __m256i) -> __m256i {
+        unsafe {
+            _mm256_inserti128_si256(
+                _mm256_castsi128_si256(_mm256_extracti128_si256(a, 1)),
+                _mm256_castsi256_si128(b),
+                1,
+            )
+        }
+    }
+
     /// SSE2: 8 `u16` lanes.
     #[derive(Clone, Copy)]
     pub struct Sse2(__m128i);
@@ -548,16 +561,8 @@ mod x86 {
         }
         #[inline(always)]
         fn shift_in(self, prev: Self) -> Self {
-            unsafe {
-                // Low half: (prev.hi, self.lo); high half: (self.lo, self.hi). Built by an
-                // extract and an insert: on AMD Zen 1 `vperm2i128` costs 8 micro-ops, these 3.
-                let t = _mm256_inserti128_si256(
-                    _mm256_castsi128_si256(_mm256_extracti128_si256(prev.0, 1)),
-                    _mm256_castsi256_si128(self.0),
-                    1,
-                );
-                Avx2(_mm256_alignr_epi8(self.0, t, 14))
-            }
+            // Low half: (prev.hi, self.lo); high half: (self.lo, self.hi).
+            unsafe { Avx2(_mm256_alignr_epi8(self.0, hi_lo(prev.0, self.0), 14)) }
         }
         #[inline(always)]
         fn last(self) -> u16 {
@@ -610,27 +615,13 @@ mod x86 {
         }
         #[inline(always)]
         fn shift_up(self, prev: Self) -> Self {
-            unsafe {
-                // As `Avx2::shift_in`: t = (prev.hi, self.lo) by an extract and an insert.
-                let t = _mm256_inserti128_si256(
-                    _mm256_castsi128_si256(_mm256_extracti128_si256(prev.0, 1)),
-                    _mm256_castsi256_si128(self.0),
-                    1,
-                );
-                Avx2Bytes(_mm256_alignr_epi8(self.0, t, 15))
-            }
+            // As `Avx2::shift_in`, by one byte.
+            unsafe { Avx2Bytes(_mm256_alignr_epi8(self.0, hi_lo(prev.0, self.0), 15)) }
         }
         #[inline(always)]
         fn shift_down(self, next: Self) -> Self {
-            unsafe {
-                // t = (self.hi, next.lo); each half of the result is (t:self) shifted by a byte.
-                let t = _mm256_inserti128_si256(
-                    _mm256_castsi128_si256(_mm256_extracti128_si256(self.0, 1)),
-                    _mm256_castsi256_si128(next.0),
-                    1,
-                );
-                Avx2Bytes(_mm256_alignr_epi8(t, self.0, 1))
-            }
+            // Each half of the result is ((self.hi, next.lo) : self) shifted by a byte.
+            unsafe { Avx2Bytes(_mm256_alignr_epi8(hi_lo(self.0, next.0), self.0, 1)) }
         }
         #[inline(always)]
         fn hmin_splat(self) -> Self {
