@@ -140,21 +140,13 @@ pub struct BoundaryFinder {
 
 impl BoundaryFinder {
     pub fn new(rig: &Rig, params: MemoryParams) -> Self {
-        let (w, h) = (rig.width.max(1) as usize, rig.height.max(1) as usize);
+        let w = rig.width.max(1) as usize;
         let mut cols = [0u16; BOUNDARY_RAYS];
         let mut top = [0u16; BOUNDARY_RAYS];
         for i in 0..BOUNDARY_RAYS {
             let u = ((2 * i + 1) * w / (2 * BOUNDARY_RAYS)).min(w - 1);
             cols[i] = u as u16;
-            // Topmost row whose floor point lies within range (rows above look farther).
-            let mut t = h - 1;
-            while t > 0 {
-                match rig.floor_point(u as f64 + 0.5, t as f64 - 0.5) {
-                    Some((x, y)) if (x * x + y * y).sqrt() <= params.range_m as f64 => t -= 1,
-                    _ => break,
-                }
-            }
-            top[i] = t as u16;
+            top[i] = column_top(rig, u, params.range_m);
         }
         BoundaryFinder {
             rig: rig.clone(),
@@ -179,27 +171,7 @@ impl BoundaryFinder {
         let mut b = FloorBoundary::default();
         for (i, ray) in b.rays.iter_mut().enumerate() {
             let u = self.cols[i] as usize;
-            let top = self.top[i] as usize;
-            let mut run = 0usize;
-            let mut end = None;
-            let mut v = h;
-            while v > top {
-                v -= 1;
-                if data[v * w + u] == 0 {
-                    run += 1;
-                    if run >= self.params.min_run {
-                        end = Some(v + run - 1); // the run's bottom row
-                        break;
-                    }
-                } else {
-                    run = 0;
-                }
-            }
-            let (kind, foot_v) = match end {
-                Some(vb) if vb + 1 >= h => (RayEnd::Hidden, h as f64 - 0.5),
-                Some(vb) => (RayEnd::Obstacle, vb as f64 + 1.0),
-                None => (RayEnd::Open, top as f64),
-            };
+            let (kind, foot_v) = column_end(data, w, h, u, self.top[i], self.params.min_run);
             let (mut x, mut y) = self
                 .rig
                 .floor_point(u as f64 + 0.5, foot_v)
@@ -222,6 +194,53 @@ impl BoundaryFinder {
         }
         Some(b)
     }
+}
+
+/// The topmost row of column `u` whose floor point lies within `range_m` of the robot (rows
+/// above it look farther).
+pub(crate) fn column_top(rig: &Rig, u: usize, range_m: f32) -> u16 {
+    let mut t = rig.height.max(1) as usize - 1;
+    while t > 0 {
+        match rig.floor_point(u as f64 + 0.5, t as f64 - 0.5) {
+            Some((x, y)) if (x * x + y * y).sqrt() <= range_m as f64 => t -= 1,
+            _ => break,
+        }
+    }
+    t as u16
+}
+
+/// How column `u` of a `w` x `h` mask (`data`, 0 = not floor) ends, scanning up from the bottom
+/// row to row `top`: at the first run of `min_run` non-floor pixels. Returns the kind of end
+/// and the image row of the obstacle's foot (the floor's far edge): the bottom edge for
+/// [`RayEnd::Hidden`], `top` for [`RayEnd::Open`].
+pub(crate) fn column_end(
+    data: &[u8],
+    w: usize,
+    h: usize,
+    u: usize,
+    top: u16,
+    min_run: usize,
+) -> (RayEnd, f64) {
+    let top = top as usize;
+    let mut run = 0usize;
+    let mut v = h;
+    while v > top {
+        v -= 1;
+        if data[v * w + u] == 0 {
+            run += 1;
+            if run >= min_run.max(1) {
+                let bottom = v + run - 1; // the run's bottom row
+                return if bottom + 1 >= h {
+                    (RayEnd::Hidden, h as f64 - 0.5)
+                } else {
+                    (RayEnd::Obstacle, bottom as f64 + 1.0)
+                };
+            }
+        } else {
+            run = 0;
+        }
+    }
+    (RayEnd::Open, top as f64)
 }
 
 /// Robot pose in the odometry frame: `(x, y, yaw)`, metres and radians.
@@ -346,7 +365,7 @@ fn to_robot(pose: Pose, p: (f32, f32)) -> (f32, f32) {
 }
 
 /// Lowers each heading's free distance to a robot-frame point `(x, y)` inside its corridor.
-fn corridor_min(f: &mut FreeSpace, x: f32, y: f32) {
+pub(crate) fn corridor_min(f: &mut FreeSpace, x: f32, y: f32) {
     let half = CORRIDOR_WIDTH_M as f32 / 2.0;
     for (fi, &deg) in f.iter_mut().zip(HEADINGS_DEG.iter()) {
         let (s, c) = (deg as f32).to_radians().sin_cos();

@@ -250,3 +250,62 @@ fn eval_chooses_the_pipeline_by_the_data_and_finds_the_models_from_anywhere() {
     let err = failing(&["eval", "--data", photos_dir, "--pipeline", "agent"]);
     assert!(err.contains("plain image") && err.contains("seg"), "{err}");
 }
+
+#[test]
+fn eval_mask_geom_reads_the_free_distances_off_the_ground_truth_masks() {
+    // The 12 simulator masks of classify/sim with their true free distances (labels.jsonl):
+    // where the deciding floor is in view (-20..20 deg, 0.9..1.95 m), `mask-geom` must read each
+    // heading's free distance off the mask to within 10 cm; where every heading is nearer than
+    // the nearest visible floor (0.83 m), it must see no heading free for a step (< 1 m).
+    let sim = data("classify/sim");
+    let out = navcam(&[
+        "eval",
+        "--data",
+        sim.to_str().unwrap(),
+        "--pipeline",
+        "mask-geom",
+        "--verbose",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8(out.stdout).unwrap();
+    let mut truth = std::collections::HashMap::new();
+    for line in std::fs::read_to_string(sim.join("labels.jsonl"))
+        .unwrap()
+        .lines()
+    {
+        let v: serde_json::Value = serde_json::from_str(line).unwrap();
+        let id = v["floor"]
+            .as_str()
+            .unwrap()
+            .trim_end_matches(".floor.png")
+            .to_owned();
+        let f: Vec<f64> = serde_json::from_value(v["f"].clone()).unwrap();
+        truth.insert(id, f);
+    }
+    let (mut checked, mut samples) = (0, 0);
+    for line in text.lines().filter(|l| l.contains("f(-30..30 deg) = [")) {
+        let id = line.split('\t').next().unwrap();
+        let inside = line.split('[').nth(1).unwrap().split(']').next().unwrap();
+        let est: Vec<f64> = inside.split(", ").map(|v| v.parse().unwrap()).collect();
+        let f = &truth[id];
+        samples += 1;
+        for i in 1..6 {
+            if (0.9..1.95).contains(&f[i]) {
+                assert!(
+                    (est[i] - f[i]).abs() <= 0.1,
+                    "{id} heading {i}: {est:?} vs {f:?}"
+                );
+                checked += 1;
+            }
+        }
+        if f.iter().all(|&v| v < 0.83) {
+            assert!(est[1..6].iter().all(|&v| v < 1.0), "{id}: {est:?} vs {f:?}");
+        }
+    }
+    assert_eq!(samples, 12, "{text}");
+    assert!(checked >= 15, "only {checked} headings in view");
+}

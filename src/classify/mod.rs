@@ -15,6 +15,8 @@
 //! [`Classifier`] loads and optimises the model once; [`Classifier::classify`] writes the mask into
 //! buffers allocated at construction and reuses tract's state.
 
+pub mod geometry;
+
 use crate::image::{Gray, centre_square, resample_region_gray};
 use crate::nav::Label;
 use crate::nn::{Net, NnError, OpInfo};

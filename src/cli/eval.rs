@@ -22,7 +22,8 @@ pub struct Args {
     /// decision on each stereo pair (*.left.png with *.right.png beside it: stereo, floor mask,
     /// classifier, fusion and safety; a Stop counts as Blocked unless it turns). `mask-gt`: the
     /// classifier on each sample's ground-truth floor mask (*.floor.png). `seg`: the segmenter,
-    /// then the classifier. The thesis's image CNNs: `disp-jet`, `disp-gray` (navcam's SGM
+    /// then the classifier. `mask-geom` / `seg-geom`: no network, the label rule on the free
+    /// distances the ground-truth / segmented mask shows. The thesis's image CNNs: `disp-jet`, `disp-gray` (navcam's SGM
     /// disparity of the pair as a JET / grey image), `rgb` (the left image), `branched` (both),
     /// `transfer` (pretrained EfficientNet-Lite0 layers on the left image). Left out, it is
     /// chosen by the data: `agent` for stereo pairs, `mask-gt` for floor masks (`*.floor.png`, or

@@ -13,10 +13,11 @@ pub mod render;
 
 pub use dataset::{Sample, read_class_folders};
 
+use crate::classify::geometry::{GeometryParams, MaskGeometry};
 use crate::classify::{Classifier, ClassifyError, NUM_CLASSES, Probabilities, top_label};
 use crate::image::Gray;
 use crate::imageio::{ImageIoError, read_gray, read_rgb};
-use crate::nav::Label;
+use crate::nav::{FreeSpace, Label};
 use crate::segment::{SegmentError, Segmenter};
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -88,6 +89,11 @@ pub enum PipelineKind {
     /// The floor segmenter on the left image, then the classifier on its mask (the thesis's
     /// segmentation -> PanoNavi pipeline, monocular).
     Seg,
+    /// The label rule on the free distances the ground-truth floor mask shows, no network
+    /// ([`crate::classify::geometry`]).
+    MaskGeom,
+    /// The floor segmenter on the left image, then the label rule on its mask's geometry.
+    SegGeom,
     /// navcam's SGM disparity of the pair as a JET colour image -> CNN (thesis: depth maps).
     DispJet,
     /// The same disparity as a grey image -> CNN.
@@ -102,10 +108,12 @@ pub enum PipelineKind {
 
 impl PipelineKind {
     /// Every pipeline, in the order `--help` lists them.
-    pub const ALL: [PipelineKind; 8] = [
+    pub const ALL: [PipelineKind; 10] = [
         PipelineKind::Agent,
         PipelineKind::MaskGt,
         PipelineKind::Seg,
+        PipelineKind::MaskGeom,
+        PipelineKind::SegGeom,
         PipelineKind::DispJet,
         PipelineKind::DispGray,
         PipelineKind::Rgb,
@@ -118,6 +126,8 @@ impl PipelineKind {
             PipelineKind::Agent => "agent",
             PipelineKind::MaskGt => "mask-gt",
             PipelineKind::Seg => "seg",
+            PipelineKind::MaskGeom => "mask-geom",
+            PipelineKind::SegGeom => "seg-geom",
             PipelineKind::DispJet => "disp-jet",
             PipelineKind::DispGray => "disp-gray",
             PipelineKind::Rgb => "rgb",
@@ -130,7 +140,11 @@ impl PipelineKind {
     pub fn cnn_input(self) -> Option<crate::cnn::InputKind> {
         use crate::cnn::InputKind;
         match self {
-            PipelineKind::Agent | PipelineKind::MaskGt | PipelineKind::Seg => None,
+            PipelineKind::Agent
+            | PipelineKind::MaskGt
+            | PipelineKind::Seg
+            | PipelineKind::MaskGeom
+            | PipelineKind::SegGeom => None,
             PipelineKind::DispJet => Some(InputKind::DispJet),
             PipelineKind::DispGray => Some(InputKind::DispGray),
             PipelineKind::Rgb | PipelineKind::Transfer => Some(InputKind::Rgb),
@@ -156,6 +170,12 @@ impl PipelineKind {
             PipelineKind::MaskGt => "the classifier on the ground-truth floor mask (*.floor.png)",
             PipelineKind::Seg => {
                 "the floor segmenter on the left image (*.left.png), then the classifier on its mask"
+            }
+            PipelineKind::MaskGeom => {
+                "the label rule on the free distances the ground-truth floor mask shows (no network)"
+            }
+            PipelineKind::SegGeom => {
+                "the floor segmenter on the left image, then the label rule on its mask's geometry"
             }
             PipelineKind::DispJet => {
                 "a CNN on navcam's SGM disparity of the pair (*.left.png + *.right.png) as a JET image"
@@ -240,6 +260,10 @@ pub fn build(kind: PipelineKind, config: &PipelineConfig) -> Result<Box<dyn Pipe
         }
         PipelineKind::MaskGt => Box::new(MaskGt::new(&config.classifier_model)?),
         PipelineKind::Seg => Box::new(Seg::new(&config.segmenter_model, &config.classifier_model)?),
+        PipelineKind::MaskGeom => Box::new(Geom::new(None)),
+        PipelineKind::SegGeom => {
+            Box::new(Geom::new(Some(Segmenter::load(&config.segmenter_model)?)))
+        }
         PipelineKind::DispJet
         | PipelineKind::DispGray
         | PipelineKind::Rgb
@@ -378,6 +402,80 @@ impl Pipeline for Seg {
     }
 }
 
+/// `mask-geom` (the ground-truth mask) and `seg-geom` (the segmenter's mask of the left image):
+/// the label rule on the free distances the mask shows ([`MaskGeometry`], the product's rig
+/// scaled to the mask). The probabilities are the rule's label with certainty.
+pub struct Geom {
+    segmenter: Option<Segmenter>,
+    geometry: MaskGeometry,
+    mask: Gray,
+    free: FreeSpace,
+}
+
+impl Geom {
+    /// `mask-geom` without a segmenter, `seg-geom` with one.
+    pub fn new(segmenter: Option<Segmenter>) -> Geom {
+        Geom {
+            segmenter,
+            geometry: MaskGeometry::new(&crate::rig::Rig::default(), GeometryParams::default()),
+            mask: Gray::default(),
+            free: [0.0; 7],
+        }
+    }
+}
+
+impl Pipeline for Geom {
+    fn name(&self) -> &'static str {
+        match self.segmenter {
+            Some(_) => PipelineKind::SegGeom.name(),
+            None => PipelineKind::MaskGeom.name(),
+        }
+    }
+
+    fn predict(&mut self, sample: &Sample) -> Result<Probabilities, EvalError> {
+        let name = self.name();
+        match &mut self.segmenter {
+            Some(seg) => {
+                let path = sample
+                    .left_image()
+                    .ok_or_else(|| EvalError::missing(sample, "left image (*.left.png)", name))?;
+                seg.segment(&read_rgb(path)?, &mut self.mask)?;
+            }
+            None => self.mask = read_mask(sample, name)?,
+        }
+        let (label, free) = self.geometry.classify(&self.mask);
+        self.free = free;
+        let mut p = [0.0; NUM_CLASSES];
+        p[label.index()] = 1.0;
+        Ok(p)
+    }
+
+    fn explain(&self) -> Option<String> {
+        let f: Vec<String> = self.free.iter().map(|v| format!("{v:.2}")).collect();
+        Some(format!("f(-30..30 deg) = [{}] m", f.join(", ")))
+    }
+}
+
+/// `sample`'s ground-truth floor mask (`*.floor.png`, or a plain image that is a mask), for
+/// `pipeline`.
+fn read_mask(sample: &Sample, pipeline: &'static str) -> Result<Gray, EvalError> {
+    let path = sample
+        .mask_image()
+        .ok_or_else(|| EvalError::missing(sample, "floor mask (*.floor.png)", pipeline))?;
+    let mask = read_gray(path)?;
+    if sample.floor.is_none() && !dataset::is_mask(&mask) {
+        return Err(EvalError::Sample {
+            id: sample.id.clone(),
+            reason: format!(
+                "{} is not a floor mask (under 95 % of its pixels are black or white), \
+                 which pipeline {pipeline} needs; for photographs use --pipeline seg",
+                path.display()
+            ),
+        });
+    }
+    Ok(mask)
+}
+
 /// `mask-gt`: the classifier on the sample's ground-truth floor mask.
 pub struct MaskGt {
     classifier: Classifier,
@@ -402,20 +500,7 @@ impl Pipeline for MaskGt {
     }
 
     fn predict(&mut self, sample: &Sample) -> Result<Probabilities, EvalError> {
-        let path = sample
-            .mask_image()
-            .ok_or_else(|| EvalError::missing(sample, "floor mask (*.floor.png)", "mask-gt"))?;
-        let mask = read_gray(path)?;
-        if sample.floor.is_none() && !dataset::is_mask(&mask) {
-            return Err(EvalError::Sample {
-                id: sample.id.clone(),
-                reason: format!(
-                    "{} is not a floor mask (under 95 % of its pixels are black or white), \
-                     which pipeline mask-gt needs; for photographs use --pipeline seg",
-                    path.display()
-                ),
-            });
-        }
+        let mask = read_mask(sample, "mask-gt")?;
         self.classify(&mask)
     }
 }
