@@ -14,6 +14,10 @@
 //!
 //! [`Classifier`] loads and optimises the model once; [`Classifier::classify`] writes the mask into
 //! buffers allocated at construction and reuses tract's state.
+//!
+//! [`geometry`] reads the direction off the mask with no network: the label rule on the free
+//! distances the mask shows on a known rig (`navcam eval --pipeline mask-geom`), the yardstick
+//! the network is measured against (`models/README.md`).
 
 pub mod geometry;
 
