@@ -42,6 +42,11 @@ NONE = AugmentConfig(rotation_deg=0.0, width_shift=0.0, height_shift=0.0, shear_
 PRESETS = {"thesis": THESIS, "mild": MILD, "none": NONE}
 
 
+def mirror_labels(y: torch.Tensor) -> torch.Tensor:
+    """The labels of the mirrored images: Left and Right swap."""
+    return torch.where(y == LEFT, RIGHT, torch.where(y == RIGHT, LEFT, y))
+
+
 def augment(x: torch.Tensor, y: torch.Tensor, cfg: AugmentConfig, gen: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
     """Randomly transforms the batch `x` (N x 1 x H x W) with labels `y` (N), returns new tensors."""
     n = x.shape[0]
@@ -51,8 +56,7 @@ def augment(x: torch.Tensor, y: torch.Tensor, cfg: AugmentConfig, gen: torch.Gen
     if cfg.flip:
         flip = torch.rand(n, generator=gen) < 0.5
         x = torch.where(flip[:, None, None, None], x.flip(-1), x)
-        swapped = torch.where(y == LEFT, RIGHT, torch.where(y == RIGHT, LEFT, y))
-        y = torch.where(flip, swapped, y)
+        y = torch.where(flip, mirror_labels(y), y)
 
     def uniform(r: float) -> torch.Tensor:
         return (torch.rand(n, generator=gen) * 2 - 1) * r

@@ -142,6 +142,13 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="one weight scale per tensor instead of per channel: fewer requantisation passes in tract (the product model's; see requantise.py)",
     )
+    ap.add_argument(
+        "--free-weight",
+        type=float,
+        default=0.0,
+        help="weight of an auxiliary training-only loss: a second head regresses the seven free distances "
+        "(labels.jsonl's f, metres, capped at 2) from the hidden layer (smooth L1); 0 = off. Samples without f add nothing",
+    )
     ap.add_argument("--threads", type=int, default=2)
     args = ap.parse_args(argv)
 
@@ -194,17 +201,52 @@ def main(argv: list[str] | None = None) -> int:
     print(f"augmentation {cfg}", flush=True)
 
     model = PanoNavi(dropout=args.dropout, softmax=False, channels=args.channels, arch=args.arch)
+    if args.free_weight > 0:
+        model.with_free_head()
     print(f"architecture {args.arch}, {args.channels} channels: {macs(model):,} multiply-adds, {params(model):,} parameters", flush=True)
     gen = torch.Generator().manual_seed(args.seed)
     np_gen = np.random.default_rng(args.seed)
     xt = torch.from_numpy(x_tr)
     xv = torch.from_numpy(x_va).float().div_(255.0)[:, None]
 
+    # Free distances for the auxiliary head: NaN where a sample has none (masked out).
+    f_tr = torch.tensor([s.free if s.free is not None else (float("nan"),) * 7 for s in train_s], dtype=torch.float32)
+    batch_free: list[torch.Tensor] = []
+    cfg_noflip = dataclasses.replace(cfg, flip=False)
+
     def make_batch(idx, yb):
-        return augment.augment(xt[idx].float().div_(255.0)[:, None], yb, cfg, gen)
+        xb = xt[idx].float().div_(255.0)[:, None]
+        if args.free_weight <= 0:
+            return augment.augment(xb, yb, cfg, gen)
+        # The flip done here, so the free distances can follow it (mirrored: heading order
+        # reversed, Left and Right swapped); the rest of the augmentation after it.
+        fb = f_tr[idx].clamp(max=2.0)
+        if cfg.flip:
+            flip = torch.rand(len(idx), generator=gen) < 0.5
+            xb = torch.where(flip[:, None, None, None], xb.flip(-1), xb)
+            yb = torch.where(flip, augment.mirror_labels(yb), yb)
+            fb = torch.where(flip[:, None], fb.flip(-1), fb)
+        batch_free[:] = [fb]
+        return augment.augment(xb, yb, cfg_noflip, gen)
+
+    def free_loss() -> torch.Tensor:
+        pred, target = model.last_free, batch_free[0]
+        ok = ~torch.isnan(target[:, 0])
+        if not bool(ok.any()):
+            return pred.sum() * 0.0
+        return args.free_weight * torch.nn.functional.smooth_l1_loss(pred[ok], target[ok], beta=0.1)
 
     best_epoch, stopped, history = loop.fit(
-        model, model.logits, y_tr, lambda j: xv[j : j + 512], y_va, args, np_gen, make_batch, val_step=512
+        model,
+        model.logits,
+        y_tr,
+        lambda j: xv[j : j + 512],
+        y_va,
+        args,
+        np_gen,
+        make_batch,
+        val_step=512,
+        extra_loss=free_loss if args.free_weight > 0 else None,
     )
     pred, _, _ = predict(model, x_va)
     torch_metrics = metrics(pred, y_va)

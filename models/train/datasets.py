@@ -41,6 +41,9 @@ class Sample:
     mask: Path
     label: int
     group: str
+    # Free distance per heading (metres, `crate::nav::HEADINGS_DEG` order, -30 first) where the
+    # data has it (`navcam sim dataset`'s `labels.jsonl` field `f`), else None.
+    free: tuple[float, ...] | None = None
 
 
 @dataclass
@@ -63,13 +66,14 @@ def is_class_folders(d: Path) -> bool:
     return any((d / l).is_dir() for l in LABELS)
 
 
-def sim_worlds(d: Path) -> dict[str, int]:
-    """`navcam sim dataset`'s `labels.jsonl`: floor mask path (relative to `d`) -> world seed.
-    Empty without the file; a torn last line (a run still writing) is ignored."""
+def sim_records(d: Path) -> dict[str, tuple[int | None, tuple[float, ...] | None]]:
+    """`navcam sim dataset`'s `labels.jsonl`: floor mask path (relative to `d`) -> (world seed,
+    free distances), either None where the record lacks it. Empty without the file; a torn last
+    line (a run still writing) is ignored."""
     path = d / "labels.jsonl"
     if not path.is_file():
         return {}
-    out: dict[str, int] = {}
+    out: dict[str, tuple[int | None, tuple[float, ...] | None]] = {}
     lines = path.read_text().splitlines()
     for k, line in enumerate(lines):
         if not line.strip():
@@ -80,23 +84,30 @@ def sim_worlds(d: Path) -> dict[str, int]:
             if k == len(lines) - 1:
                 continue
             raise ValueError(f"{path}: line {k + 1} is not JSON") from None
-        if isinstance(rec.get("floor"), str) and "world_seed" in rec:
-            out[rec["floor"]] = int(rec["world_seed"])
+        if isinstance(rec.get("floor"), str):
+            world = int(rec["world_seed"]) if "world_seed" in rec else None
+            f = rec.get("f")
+            free = tuple(float(v) for v in f) if isinstance(f, list) and len(f) == 7 else None
+            if world is not None or free is not None:
+                out[rec["floor"]] = (world, free)
     return out
 
 
 def load_class_folders(d: Path, masks: str = "floor", report: LoadReport | None = None) -> LoadReport:
     """Samples of `d/{Left,Straight,Right,Blocked}/`. `masks="floor"` takes `*.floor.png`;
     `masks="plain"` takes plain images (not `.left/.right/.floor` parts) as masks themselves.
-    Samples of one simulated world share a group (see `sim_worlds`)."""
+    Samples of one simulated world share a group (see `sim_records`)."""
     report = report or LoadReport()
     if not is_class_folders(d):
         raise FileNotFoundError(f"{d}: no class folder ({', '.join(LABELS)}) found")
-    worlds = sim_worlds(d)
+    records = sim_records(d)
 
     def group(p: Path) -> str:
-        w = worlds.get(f"{p.parent.name}/{p.name}")
+        w = records.get(f"{p.parent.name}/{p.name}", (None, None))[0]
         return f"{d}:world {w}" if w is not None else f"{d}:{p.parent.name}/{p.name}"
+
+    def free(p: Path) -> tuple[float, ...] | None:
+        return records.get(f"{p.parent.name}/{p.name}", (None, None))[1]
     for i, name in enumerate(LABELS):
         folder = d / name
         if not folder.is_dir():
@@ -105,7 +116,7 @@ def load_class_folders(d: Path, masks: str = "floor", report: LoadReport | None 
             n = p.name.lower()
             if masks == "floor":
                 if n.endswith(".floor.png"):
-                    report.samples.append(Sample(p, i, group(p)))
+                    report.samples.append(Sample(p, i, group(p), free(p)))
                 elif n.endswith(".left.png") and not p.with_name(p.name[: -len(".left.png")] + ".floor.png").exists():
                     report.skip("class-folder sample without a .floor.png mask")
             elif masks == "plain":

@@ -46,12 +46,15 @@ def fit(
     make_batch: Callable[[torch.Tensor, torch.Tensor], tuple[torch.Tensor, torch.Tensor]],
     val_step: int = 256,
     train_mode: Callable[[], None] | None = None,
+    extra_loss: Callable[[], torch.Tensor] | None = None,
 ) -> tuple[int, str, list]:
     """Trains `model` with `args` (`lr`, `epochs`, `batch`, `balance`, `patience`,
     `max_minutes`). `make_batch(idx, labels)` gives a training batch (augmented) and its labels,
     `forward` maps a batch to logits, `val_batch(j)` the validation inputs `j..j+val_step`.
     `train_mode` (default `model.train()`) switches to training mode at each epoch's start (a
-    frozen part can stay in eval mode). Returns (best epoch, why training stopped, history) and
+    frozen part can stay in eval mode). `extra_loss()`, called right after each training batch's
+    `forward`, adds an auxiliary term to that batch's loss (the classifier's free-distance head);
+    early stopping still watches the validation cross-entropy alone. Returns (best epoch, why training stopped, history) and
     leaves the best epoch's weights in `model`, in eval mode."""
     opt = torch.optim.Adagrad([p for p in model.parameters() if p.requires_grad], lr=args.lr)
     best = (float("inf"), -1, None)
@@ -70,6 +73,8 @@ def fit(
             xb, yb = make_batch(idx, yt[idx])
             logits = forward(xb)
             loss = F.cross_entropy(logits, yb)
+            if extra_loss is not None:
+                loss = loss + extra_loss()
             opt.zero_grad()
             loss.backward()
             opt.step()

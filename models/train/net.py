@@ -91,10 +91,24 @@ class PanoNavi(nn.Module):
         self.act = nn.PReLU(200)
         self.fc2 = Dense(200, NUM_CLASSES)
         self.softmax = softmax
+        # Optional auxiliary head (training only; `with_free_head`): the seven free distances.
+        self.free_head: Dense | None = None
+        self.last_free: torch.Tensor | None = None
+
+    def with_free_head(self, n: int = 7) -> "PanoNavi":
+        """Adds a training-only head FC 200 -> `n` that regresses the free distance per heading
+        from the same hidden layer as the class head; `logits` then leaves its output in
+        `last_free`. The exported graph (`forward` traced to ONNX) does not depend on it, so the
+        ONNX model is the plain classifier."""
+        self.free_head = Dense(200, n)
+        return self
 
     def logits(self, x: torch.Tensor) -> torch.Tensor:
         x = self.features(x).flatten(1)
-        return self.fc2(self.act(self.dropout(self.fc1(x))))
+        h = self.act(self.dropout(self.fc1(x)))
+        if self.free_head is not None and self.training:
+            self.last_free = self.free_head(h)
+        return self.fc2(h)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         z = self.logits(x)

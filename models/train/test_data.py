@@ -52,6 +52,23 @@ class Loaders(unittest.TestCase):
             self.assertNotEqual(groups["0000.floor.png"], groups["0002.floor.png"])
             self.assertEqual(len(set(groups.values())), 3)
 
+    def test_sim_dataset_free_distances(self) -> None:
+        with tempfile.TemporaryDirectory() as d:
+            d = Path(d)
+            m = np.zeros((240, 320))
+            f = [0.5, 0.6, 0.7, 0.8, 0.9, 1.0, 2.0]
+            write_mask(d / "Left" / "0000.floor.png", m)
+            write_mask(d / "Left" / "0001.floor.png", m)
+            lines = [
+                json.dumps({"id": 0, "label": "Left", "world_seed": 3, "f": f, "floor": "Left/0000.floor.png"}),
+                json.dumps({"id": 1, "label": "Left", "world_seed": 3, "f": [1.0], "floor": "Left/0001.floor.png"}),
+            ]
+            (d / "labels.jsonl").write_text("\n".join(lines) + "\n")
+            free = {s.mask.name: s.free for s in datasets.load_class_folders(d).samples}
+            self.assertEqual(free["0000.floor.png"], tuple(f))
+            self.assertIsNone(free["0001.floor.png"])  # not seven values: no target
+
+
     def test_session(self) -> None:
         with tempfile.TemporaryDirectory() as d:
             d = Path(d)

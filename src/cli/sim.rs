@@ -78,6 +78,11 @@ struct DatasetArgs {
     /// No camera effects (noise, JPEG, exposure, misalignment): ideal images.
     #[arg(long)]
     clean: bool,
+    /// Keep only samples whose label the camera can see: drop those where an obstacle wholly
+    /// outside the view (low, in the blind zone under it, or beside it) decides the label.
+    /// Every sample's labels.jsonl record says `in_view` either way.
+    #[arg(long)]
+    in_view_only: bool,
 }
 
 #[derive(clap::Args)]
@@ -181,6 +186,7 @@ fn run_dataset(a: DatasetArgs) -> anyhow::Result<ExitCode> {
     cfg.rig = rig_of(a.size);
     cfg.per_world = a.per_world;
     cfg.camera_effects = !a.clean;
+    cfg.in_view_only = a.in_view_only;
     if let Some(t) = a.threads {
         cfg.threads = t.max(1);
     }

@@ -15,7 +15,7 @@
 //! writer accepts candidates strictly in order.
 
 use crate::image::{FloatMap, Gray, Rgb};
-use crate::nav::{FreeSpace, Label, PEPPER_FOOTPRINT_M};
+use crate::nav::{FreeSpace, Label, PEPPER_FOOTPRINT_M, label_from_free};
 use crate::rig::Rig;
 use crate::sim::geom::Pose;
 use crate::sim::render::{Appearance, GroundTruth, Renderer};
@@ -154,6 +154,14 @@ pub struct SampleRecord {
     pub label: Label,
     /// Free distance per heading of [`crate::nav::HEADINGS_DEG`], metres.
     pub f: FreeSpace,
+    /// The free distances the left camera can show ([`World::free_space_shown`]): obstacles
+    /// wholly outside the view left out. Absent in data sets written before stop 20.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub f_shown: Option<FreeSpace>,
+    /// Whether `f_shown` gives the same label as `f`: the label is decided by what the camera
+    /// can see. Absent in data sets written before stop 20.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub in_view: Option<bool>,
     pub pose: Pose,
     pub world_seed: u64,
     /// How the pose was drawn (random, axis, facing, close).
@@ -181,6 +189,10 @@ pub struct DatasetConfig {
     pub world: WorldConfig,
     /// `false`: no camera effects (for exact comparisons).
     pub camera_effects: bool,
+    /// Keep only samples whose label the camera can see (`in_view`); the others are drawn and
+    /// dropped, like the surplus of a balanced run, so the kept ones are the same renders an
+    /// unfiltered run with the same seed makes.
+    pub in_view_only: bool,
 }
 
 impl DatasetConfig {
@@ -196,6 +208,7 @@ impl DatasetConfig {
                 .min(4),
             world: WorldConfig::default(),
             camera_effects: true,
+            in_view_only: false,
         }
     }
 }
@@ -213,6 +226,7 @@ pub struct DatasetSummary {
 struct Candidate {
     label: Label,
     free: FreeSpace,
+    free_shown: FreeSpace,
     pose: Pose,
     world_seed: u64,
     situation: &'static str,
@@ -222,6 +236,13 @@ struct Candidate {
     right_png: Vec<u8>,
     floor_png: Vec<u8>,
     disp_pfm: Vec<u8>,
+}
+
+impl Candidate {
+    /// Whether the label follows from what the camera can show.
+    fn in_view(&self) -> bool {
+        label_from_free(&self.free_shown) == self.label
+    }
 }
 
 /// Renders candidate `k` of world `w` (deterministic in `(seed, w, k)`).
@@ -250,6 +271,7 @@ fn render_candidate(
     Ok(Candidate {
         label: gt.label.expect("renderer sets the label"),
         free: gt.free,
+        free_shown: world.free_space_shown(&pose, &cfg.rig),
         pose,
         world_seed: world.seed,
         situation,
@@ -409,6 +431,9 @@ pub fn generate_dataset(
                     if cfg.balance && summary.counts[li] >= quota[li] {
                         continue;
                     }
+                    if cfg.in_view_only && !cand.in_view() {
+                        continue;
+                    }
                     worlds_seen.insert(cand.world_seed);
                     let rec = write_sample(out, cfg, summary.samples, &cand)?;
                     let mut line = serde_json::to_vec(&rec).expect("records serialise");
@@ -454,6 +479,8 @@ fn write_sample(
         id,
         label: c.label,
         f: c.free,
+        f_shown: Some(c.free_shown),
+        in_view: Some(c.in_view()),
         pose: c.pose,
         world_seed: c.world_seed,
         situation: c.situation.to_string(),
@@ -479,7 +506,6 @@ fn write_sample(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::nav::label_from_free;
 
     fn small() -> DatasetConfig {
         let mut cfg = DatasetConfig::new(12, 11);
@@ -514,6 +540,38 @@ mod tests {
     }
 
     #[test]
+    fn in_view_only_keeps_the_in_view_samples_of_the_unfiltered_run() {
+        let mut cfg = small();
+        cfg.n = 40;
+        let read = |dir: &Path| -> Vec<SampleRecord> {
+            std::fs::read_to_string(dir.join("labels.jsonl"))
+                .unwrap()
+                .lines()
+                .map(|l| serde_json::from_str(l).unwrap())
+                .collect()
+        };
+        let all_dir = tempfile::tempdir().unwrap();
+        generate_dataset(all_dir.path(), &cfg, &|_| {}).unwrap();
+        let all = read(all_dir.path());
+        // Close-up poses beside furniture: some labels are decided out of view.
+        assert!(
+            all.iter().any(|r| r.in_view == Some(false)),
+            "no out-of-view sample in 40"
+        );
+        let kept: Vec<_> = all.iter().filter(|r| r.in_view == Some(true)).collect();
+        cfg.n = kept.len() as u64;
+        cfg.in_view_only = true;
+        let dir = tempfile::tempdir().unwrap();
+        generate_dataset(dir.path(), &cfg, &|_| {}).unwrap();
+        let filtered = read(dir.path());
+        assert_eq!(filtered.len(), kept.len());
+        for (a, b) in filtered.iter().zip(kept) {
+            assert_eq!((a.pose, a.f, a.label), (b.pose, b.f, b.label));
+            assert_eq!(a.in_view, Some(true));
+        }
+    }
+
+    #[test]
     fn dataset_is_balanced_labelled_and_thread_independent() {
         let dir = tempfile::tempdir().unwrap();
         let mut cfg = small();
@@ -536,6 +594,9 @@ mod tests {
             // The stored f is the world's free space at the stored pose.
             let w = World::generate_with(r.world_seed, &cfg.world);
             assert_eq!(w.free_space(&r.pose), r.f);
+            let shown = w.free_space_shown(&r.pose, &cfg.rig);
+            assert_eq!(r.f_shown, Some(shown));
+            assert_eq!(r.in_view, Some(label_from_free(&shown) == r.label));
         }
         // One thread gives byte-identical output.
         let dir1 = tempfile::tempdir().unwrap();

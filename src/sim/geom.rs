@@ -160,6 +160,52 @@ impl Footprint {
         }
     }
 
+    /// Points on the outline of the part of this footprint inside the corridor of
+    /// [`Footprint::corridor_hit`] (ahead of `o`, within `hw` of its centre line), no more than
+    /// `step` apart along each edge; circles are taken as 32-gons. Empty when the footprint
+    /// does not meet the corridor.
+    pub fn corridor_outline(
+        &self,
+        o: [f64; 2],
+        dir: [f64; 2],
+        hw: f64,
+        step: f64,
+    ) -> Vec<[f64; 2]> {
+        let to_uw = |q: [f64; 2]| {
+            let (dx, dy) = (q[0] - o[0], q[1] - o[1]);
+            [dx * dir[0] + dy * dir[1], -dx * dir[1] + dy * dir[0]]
+        };
+        let poly: Vec<[f64; 2]> = match self {
+            Footprint::Polygon(p) => p.iter().map(|&q| to_uw(q)).collect(),
+            Footprint::Circle { c, r } => (0..32)
+                .map(|k| {
+                    let a = k as f64 * std::f64::consts::TAU / 32.0;
+                    to_uw([c[0] + r * a.cos(), c[1] + r * a.sin()])
+                })
+                .collect(),
+        };
+        let poly = clip_halfplane(&poly, |q| hw - q[1]);
+        let poly = clip_halfplane(&poly, |q| q[1] + hw);
+        let poly = clip_halfplane(&poly, |q| q[0]);
+        let mut out = Vec::new();
+        let n = poly.len();
+        for i in 0..n {
+            let (a, b) = (poly[i], poly[(i + 1) % n]);
+            let len = (b[0] - a[0]).hypot(b[1] - a[1]);
+            let k = ((len / step.max(1e-3)).ceil() as usize).max(1);
+            for j in 0..k {
+                let t = j as f64 / k as f64;
+                let (u, w) = (a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1]));
+                // Back to world coordinates.
+                out.push([
+                    o[0] + u * dir[0] - w * dir[1],
+                    o[1] + u * dir[1] + w * dir[0],
+                ]);
+            }
+        }
+        out
+    }
+
     /// How far a disc of radius `r` centred at `p` can move along the unit vector `dir` before
     /// it touches this footprint: `None` if it never does, `Some(0)` if it already touches and
     /// the motion does not lead away.

@@ -122,6 +122,8 @@ pub struct Blocker {
     pub hi: [f64; 2],
     /// Raised off the floor (floor visible below it: table tops, seats, radiators).
     pub overhang: bool,
+    /// Bottom and top of the primitive, metres above the floor.
+    pub z: [f64; 2],
 }
 
 /// A ceiling light.
@@ -584,6 +586,50 @@ impl World {
             for b in &near {
                 if let Some(t) = b.fp.corridor_hit(o, dir, CORRIDOR_WIDTH_M / 2.0) {
                     f = f.min(t);
+                }
+            }
+            out[k] = f as f32;
+        }
+        out
+    }
+
+    /// The free distances that the left camera of `rig` can show from `pose`: as
+    /// [`World::free_space`], but a blocker counts for a heading only if some part of it inside
+    /// that heading's corridor (its outline there, 5 cm apart, from its bottom to its top in
+    /// 5 cm steps) projects into the image. Occlusion is not modelled (a blocker hidden behind
+    /// a nearer one is counted, but the nearer one decides). Where this gives another label
+    /// than [`World::free_space`], the label is decided by what the camera cannot see: a low
+    /// obstacle in the blind zone under the view, or one beside it (the outer halves of the
+    /// +-30 deg corridors lie outside a 61 deg field of view).
+    pub fn free_space_shown(&self, pose: &Pose, rig: &crate::rig::Rig) -> crate::nav::FreeSpace {
+        use crate::nav::{CORRIDOR_WIDTH_M, FREE_CAP_M, HEADINGS_DEG};
+        let o = [pose.x, pose.y];
+        let (s, c) = pose.yaw_deg.to_radians().sin_cos();
+        let (w, h) = (rig.width as f64, rig.height as f64);
+        let shown = |q: [f64; 2], z: [f64; 2]| {
+            let (dx, dy) = (q[0] - o[0], q[1] - o[1]);
+            let (fwd, left) = (c * dx + s * dy, -s * dx + c * dy);
+            let steps = (((z[1] - z[0]) / 0.05).ceil() as usize).max(1);
+            (0..=steps).any(|k| {
+                let zk = z[0] + (z[1] - z[0]) * k as f64 / steps as f64;
+                rig.project([fwd, left, zk])
+                    .is_some_and(|(u, v, _)| (0.0..w).contains(&u) && (0.0..h).contains(&v))
+            })
+        };
+        let mut out = [FREE_CAP_M as f32; 7];
+        for (k, &deg) in HEADINGS_DEG.iter().enumerate() {
+            let dir = pose.turned(deg as f64).dir();
+            let mut f = FREE_CAP_M;
+            for b in &self.blockers {
+                let Some(t) = b.fp.corridor_hit(o, dir, CORRIDOR_WIDTH_M / 2.0) else {
+                    continue;
+                };
+                if t >= f {
+                    continue;
+                }
+                let outline = b.fp.corridor_outline(o, dir, CORRIDOR_WIDTH_M / 2.0, 0.05);
+                if outline.iter().any(|&q| shown(q, b.z)) {
+                    f = t;
                 }
             }
             out[k] = f as f32;
@@ -1769,6 +1815,7 @@ fn blocker_of(s: &Shape) -> Option<Blocker> {
         lo,
         hi,
         overhang: z0 > 0.02,
+        z: [z0.max(0.0), z1],
     })
 }
 
@@ -1960,6 +2007,36 @@ mod tests {
         // Driving at it stops at the table's edge, not at the legs.
         let (d, hit) = w.sweep([0.5, 2.0], [1.0, 0.0], 2.0, 0.24);
         assert!(hit && (d - 0.76).abs() < 1e-5, "{d}");
+    }
+
+    #[test]
+    fn shown_free_space_leaves_out_what_the_camera_cannot_see() {
+        let rig = crate::rig::Rig::default();
+        let pose = Pose::new(1.0, 2.0, 0.0);
+        let with_box = |c: [f64; 2], h: [f64; 2], z1: f64| {
+            let mut w =
+                World::from_plan(0, vec![(Rect::new(0.0, 0.0, 6.0, 4.0), false)], vec![], 0.1);
+            w.add_box(c, h, (0.0, z1), 0.0, [0; 3]);
+            w.finish();
+            (w.free_space(&pose), w.free_space_shown(&pose, &rig))
+        };
+        // A 15 cm box 0.5 m ahead, under the view (no floor nearer than 0.83 m is seen): it
+        // blocks every heading, and the camera shows none of it.
+        let (f, shown) = with_box([1.55, 2.0], [0.05, 0.2], 0.15);
+        assert!(f.iter().all(|&v| v < 0.7), "{f:?}");
+        assert_eq!(label_from_free(&f), crate::nav::Label::Blocked);
+        assert!(shown.iter().all(|&v| v as f64 == FREE_CAP_M), "{shown:?}");
+        // The same box 0.8 m tall reaches into the view: shown as it is.
+        let (f, shown) = with_box([1.55, 2.0], [0.05, 0.2], 0.8);
+        assert_eq!(f, shown);
+        // A tall post beside the robot, 48 deg to the left (the half field is 30.5 deg), stands
+        // in the +30 deg corridor and out of view.
+        let (f, shown) = with_box([1.4, 2.45], [0.05, 0.05], 1.0);
+        assert!(
+            f[6] < 0.6 && shown[6] as f64 == FREE_CAP_M,
+            "{f:?} {shown:?}"
+        );
+        assert_eq!(f[3], shown[3]);
     }
 
     #[test]
