@@ -17,6 +17,8 @@ same block structure (conv 4x4 -> [maxpool 2] -> BN -> PReLU, four blocks):
   The first conv computes a quarter of the outputs.
 * `s22`: **deviates from table 4.4**: blocks 1 and 2 are stride-2 convs without pool
   (101 -> 49 -> 23), blocks 3-4 as `t44` (-> 20 -> 10 -> 7 -> 3).
+* `s22c`: `s22` without block 4's max-pool (-> 7): the head sees a 7x7 map instead of 3x3,
+  so where the floor ends (the row that tells an obstacle's distance) survives to the FC layer.
 
 `channels` is the number of filters of every conv (the thesis's 32; 16 and 8 are the study's
 cheaper widths).
@@ -37,11 +39,12 @@ NUM_CLASSES = 4
 CHANNELS = 32
 INPUT_SIDE = 101
 # Per architecture: for each of the four blocks, True = conv stride 1 + max-pool 2, False = conv
-# stride 2 without pool.
+# stride 2 without pool, None = conv stride 1 without pool.
 ARCHS = {
     "t44": (True, True, True, True),
     "s2": (False, True, True, True),
     "s22": (False, False, True, True),
+    "s22c": (False, False, True, None),
 }
 
 
@@ -61,7 +64,10 @@ class Dense(nn.Module):
 def feature_side(arch: str, side: int = INPUT_SIDE) -> int:
     """Side of the last block's output."""
     for pooled in ARCHS[arch]:
-        side = (side - 4) // 2 + 1 if not pooled else (side - 3) // 2
+        if pooled is None:
+            side = side - 3
+        else:
+            side = (side - 4) // 2 + 1 if not pooled else (side - 3) // 2
     return side
 
 
@@ -78,7 +84,9 @@ class PanoNavi(nn.Module):
         # 1 for floor masks; 3 (RGB, JET disparity) for the image CNNs of `pipelines.py`.
         c_in = in_channels
         for pooled in ARCHS[arch]:
-            if pooled:
+            if pooled is None:
+                layers += [nn.Conv2d(c_in, channels, kernel_size=4)]
+            elif pooled:
                 layers += [nn.Conv2d(c_in, channels, kernel_size=4), nn.MaxPool2d(2)]
             else:
                 layers += [nn.Conv2d(c_in, channels, kernel_size=4, stride=2)]
