@@ -210,7 +210,8 @@ def main(argv: list[str] | None = None) -> int:
     xv = torch.from_numpy(x_va).float().div_(255.0)[:, None]
 
     # Free distances for the auxiliary head: NaN where a sample has none (masked out).
-    f_tr = torch.tensor([s.free if s.free is not None else (float("nan"),) * 7 for s in train_s], dtype=torch.float32)
+    nan7 = (float("nan"),) * 7
+    f_tr = torch.tensor([s.free or nan7 for s in train_s] if args.free_weight > 0 else [], dtype=torch.float32)
     batch_free: list[torch.Tensor] = []
     cfg_noflip = dataclasses.replace(cfg, flip=False)
 

@@ -567,6 +567,46 @@ impl World {
     /// [`crate::nav::CORRIDOR_WIDTH_M`]-wide corridor centred on the robot extends before it
     /// touches a blocker, capped at [`crate::nav::FREE_CAP_M`].
     pub fn free_space(&self, pose: &Pose) -> crate::nav::FreeSpace {
+        self.free_space_where(pose, |_, _| true)
+    }
+
+    /// The free distances that the left camera of `rig` can show from `pose`: as
+    /// [`World::free_space`], but a blocker counts for a heading only if some part of it inside
+    /// that heading's corridor (its outline there, 5 cm apart, from its bottom to its top in
+    /// 5 cm steps) projects into the image. Occlusion is not modelled (a blocker hidden behind
+    /// a nearer one is counted, but the nearer one decides). Where this gives another label
+    /// than [`World::free_space`], the label is decided by what the camera cannot see: a low
+    /// obstacle in the blind zone under the view, or one beside it (the outer halves of the
+    /// +-30 deg corridors lie outside a 61 deg field of view).
+    pub fn free_space_shown(&self, pose: &Pose, rig: &crate::rig::Rig) -> crate::nav::FreeSpace {
+        use crate::nav::CORRIDOR_WIDTH_M;
+        let o = [pose.x, pose.y];
+        let (s, c) = pose.yaw_deg.to_radians().sin_cos();
+        let (w, h) = (rig.width as f64, rig.height as f64);
+        let shown = |q: [f64; 2], z: [f64; 2]| {
+            let (dx, dy) = (q[0] - o[0], q[1] - o[1]);
+            let (fwd, left) = (c * dx + s * dy, -s * dx + c * dy);
+            let steps = (((z[1] - z[0]) / 0.05).ceil() as usize).max(1);
+            (0..=steps).any(|k| {
+                let zk = z[0] + (z[1] - z[0]) * k as f64 / steps as f64;
+                rig.project([fwd, left, zk])
+                    .is_some_and(|(u, v, _)| (0.0..w).contains(&u) && (0.0..h).contains(&v))
+            })
+        };
+        self.free_space_where(pose, |b, dir| {
+            b.fp.corridor_outline(o, dir, CORRIDOR_WIDTH_M / 2.0, 0.05)
+                .into_iter()
+                .any(|q| shown(q, b.z))
+        })
+    }
+
+    /// The free distance per heading counting only the blockers for which `counts(blocker,
+    /// heading direction)` holds; asked only of a blocker that would lower the distance.
+    fn free_space_where(
+        &self,
+        pose: &Pose,
+        counts: impl Fn(&Blocker, [f64; 2]) -> bool,
+    ) -> crate::nav::FreeSpace {
         use crate::nav::{CORRIDOR_WIDTH_M, FREE_CAP_M, HEADINGS_DEG};
         let o = [pose.x, pose.y];
         let reach = FREE_CAP_M + CORRIDOR_WIDTH_M;
@@ -584,51 +624,10 @@ impl World {
             let dir = pose.turned(deg as f64).dir();
             let mut f = FREE_CAP_M;
             for b in &near {
-                if let Some(t) = b.fp.corridor_hit(o, dir, CORRIDOR_WIDTH_M / 2.0) {
-                    f = f.min(t);
-                }
-            }
-            out[k] = f as f32;
-        }
-        out
-    }
-
-    /// The free distances that the left camera of `rig` can show from `pose`: as
-    /// [`World::free_space`], but a blocker counts for a heading only if some part of it inside
-    /// that heading's corridor (its outline there, 5 cm apart, from its bottom to its top in
-    /// 5 cm steps) projects into the image. Occlusion is not modelled (a blocker hidden behind
-    /// a nearer one is counted, but the nearer one decides). Where this gives another label
-    /// than [`World::free_space`], the label is decided by what the camera cannot see: a low
-    /// obstacle in the blind zone under the view, or one beside it (the outer halves of the
-    /// +-30 deg corridors lie outside a 61 deg field of view).
-    pub fn free_space_shown(&self, pose: &Pose, rig: &crate::rig::Rig) -> crate::nav::FreeSpace {
-        use crate::nav::{CORRIDOR_WIDTH_M, FREE_CAP_M, HEADINGS_DEG};
-        let o = [pose.x, pose.y];
-        let (s, c) = pose.yaw_deg.to_radians().sin_cos();
-        let (w, h) = (rig.width as f64, rig.height as f64);
-        let shown = |q: [f64; 2], z: [f64; 2]| {
-            let (dx, dy) = (q[0] - o[0], q[1] - o[1]);
-            let (fwd, left) = (c * dx + s * dy, -s * dx + c * dy);
-            let steps = (((z[1] - z[0]) / 0.05).ceil() as usize).max(1);
-            (0..=steps).any(|k| {
-                let zk = z[0] + (z[1] - z[0]) * k as f64 / steps as f64;
-                rig.project([fwd, left, zk])
-                    .is_some_and(|(u, v, _)| (0.0..w).contains(&u) && (0.0..h).contains(&v))
-            })
-        };
-        let mut out = [FREE_CAP_M as f32; 7];
-        for (k, &deg) in HEADINGS_DEG.iter().enumerate() {
-            let dir = pose.turned(deg as f64).dir();
-            let mut f = FREE_CAP_M;
-            for b in &self.blockers {
-                let Some(t) = b.fp.corridor_hit(o, dir, CORRIDOR_WIDTH_M / 2.0) else {
-                    continue;
-                };
-                if t >= f {
-                    continue;
-                }
-                let outline = b.fp.corridor_outline(o, dir, CORRIDOR_WIDTH_M / 2.0, 0.05);
-                if outline.iter().any(|&q| shown(q, b.z)) {
+                if let Some(t) = b.fp.corridor_hit(o, dir, CORRIDOR_WIDTH_M / 2.0)
+                    && t < f
+                    && counts(b, dir)
+                {
                     f = t;
                 }
             }
