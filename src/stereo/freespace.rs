@@ -24,8 +24,9 @@
 //!
 //! **Floor evidence.** Free space must be seen, not assumed: the corridor is walked in
 //! `evidence_window_m` stretches, and the first stretch where, in any of six lateral strips,
-//! the camera should see the floor (the nominal rig's floor pixels there, counted once at
-//! construction) but matched less than `min_floor_seen` of them as floor ends the free
+//! the camera should see the floor (the nominal rig's floor pixels there that the right camera
+//! sees too, counted once at construction) but matched less than `min_floor_seen` of them as
+//! floor ends the free
 //! distance. A blank wall (no matches at all)
 //! or anything else that hides the floor is thus not taken for open space; a floor too plain to
 //! match gives short, safe distances. When not even the nearest floor the camera can see (at
@@ -81,7 +82,12 @@ pub struct FreeSpaceParams {
     /// Farthest distance looked at for the nearest obstacle (m).
     pub range_m: f64,
     /// Floor evidence: a stretch of corridor the camera should see is free only if at least
-    /// this share of the floor pixels expected there were matched as floor (0 disables) ...
+    /// this share of the floor pixels expected there were matched as floor (0 disables). 0.1
+    /// since stop 21 (was 0.05): behind a blank or dark obstacle a few mismatched pixels with
+    /// floor-like disparities passed 5 %; on the `stereo_sim` bench's fresh worlds (seeds
+    /// 2000, 2100, 2200) the nearest obstacle's overestimates (> 0.2 m) fell from 3 / 2 / 0 to
+    /// 2 / 1 / 0 frames (worst beyond the blind zone +0.59 -> +0.39 m), f(theta) 0.214 ->
+    /// 0.217 m on the second set, `navcam sim drive --policy agent` unchanged ...
     pub min_floor_seen: f64,
     /// ... judged over stretches of this length (m).
     pub evidence_window_m: f64,
@@ -102,12 +108,16 @@ impl Default for FreeSpaceParams {
             min_points: 8,
             min_area_m2: 0.004,
             range_m: 4.0,
-            min_floor_seen: 0.05,
+            min_floor_seen: 0.1,
             evidence_window_m: 0.1,
             obstacle_window_m: 0.2,
         }
     }
 }
+
+/// Columns beyond the floor's disparity at the left image's left edge that the matcher cannot
+/// match either (the census window's half width).
+const UNMATCHABLE_MARGIN_PX: f64 = 4.0;
 
 /// Lateral strips of a corridor for the floor-evidence check.
 const STRIPS: usize = 6;
@@ -159,11 +169,17 @@ impl FreeSpaceEstimator {
             .floor_point(rig.intrinsics.cx, rig.height as f64 - 1.0)
             .map_or(0.0, |(x, _)| x);
         // Where each pixel of the nominal rig sees the floor: the floor the corridors should
-        // show when nothing stands on it.
+        // show when nothing stands on it. Not the left image's first columns, whose floor the
+        // right camera does not see (u < the floor's disparity there, plus the census window's
+        // half width): no matcher can match them.
         let mut expected = vec![0u32; 7 * STRIPS * nbins];
         let half = CORRIDOR_WIDTH_M / 2.0;
         for v in 0..rig.height {
+            let unseen = rig.floor_disparity(v as f64) + UNMATCHABLE_MARGIN_PX;
             for u in 0..rig.width {
+                if (u as f64) < unseen {
+                    continue;
+                }
                 let Some((x, y)) = rig.floor_point(u as f64, v as f64) else {
                     continue;
                 };
@@ -382,7 +398,9 @@ impl FreeSpaceEstimator {
                         let o = (i * STRIPS + k) * nb;
                         let e: u32 = self.expected[o + b..o + (b + win).min(nb)].iter().sum();
                         let f: u32 = self.floor[o + b..o + (b + win).min(nb)].iter().sum();
-                        if e < 10 {
+                        // Judged only where the share asks for at least two matched
+                        // pixels: a far stretch shows a strip's floor in a handful of pixels.
+                        if (e as f64) * p.min_floor_seen < 2.0 {
                             continue;
                         }
                         checked = true;
@@ -502,6 +520,35 @@ mod tests {
             "{}",
             fs.visible_from_m()
         );
+    }
+
+    #[test]
+    fn the_columns_the_right_camera_cannot_see_are_not_asked_for_floor() {
+        // A real matcher leaves the left image's first columns unmatched (their floor is
+        // outside the right image): the +30 deg corridor, which lies along that edge, stays
+        // free.
+        let rig = Rig::default();
+        let mut disp = scene(&rig, &[]);
+        for v in 0..rig.height as usize {
+            let d = rig.floor_disparity(v as f64) + UNMATCHABLE_MARGIN_PX;
+            for u in 0..(d.ceil() as usize).min(rig.width as usize) {
+                disp.set(u, v, f32::INFINITY);
+            }
+        }
+        let mut fs = FreeSpaceEstimator::new(&rig, FreeSpaceParams::default());
+        let (free, nearest) = fs.compute(&disp, &FloorFit::nominal(&rig));
+        assert_eq!(free, [2.0; 7]);
+        assert_eq!(nearest, None);
+        // Twice as many columns missing is a gap in the floor the camera should see.
+        for v in 0..rig.height as usize {
+            let d = 2.0 * rig.floor_disparity(v as f64) + 2.0 * UNMATCHABLE_MARGIN_PX;
+            for u in 0..(d.ceil() as usize).min(rig.width as usize) {
+                disp.set(u, v, f32::INFINITY);
+            }
+        }
+        let (free, _) = fs.compute(&disp, &FloorFit::nominal(&rig));
+        assert!(free[6] < 2.0, "{free:?}");
+        assert_eq!(free[3], 2.0, "{free:?}");
     }
 
     #[test]
