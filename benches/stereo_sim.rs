@@ -298,7 +298,8 @@ fn score(dirs: &[PathBuf], rig: &Rig, pipe: &mut StereoPipeline) -> Score {
             s.errs_all
                 .extend(f_theta.iter().zip(&truth).map(|(a, b)| (a - b).abs()));
             if truth[3] < 1.5 {
-                let est = out.free_space[3].min(out.nearest_obstacle_m.unwrap_or(f32::INFINITY));
+                let (free, nearest) = out.known_free();
+                let est = free[3].min(nearest.unwrap_or(f32::INFINITY));
                 s.near_all.add(est, truth[3], visible_from);
             }
             if !out.usable() {

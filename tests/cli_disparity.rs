@@ -261,6 +261,28 @@ fn free_space_per_heading_on_a_simulated_pair_with_its_rig() {
         "{g}"
     );
     assert_eq!(g["nearest_obstacle_m"], 0.0, "{g}");
+    // The same frame with all but its bottom 55 rows painted grey: the floor there still
+    // matches, but under a quarter of the pixels do, so the frame is not usable and nothing
+    // is reported known free (the floor evidence of so few matches means nothing).
+    let cut = |src: &std::path::Path, name: &str| {
+        let mut img = image::open(src).unwrap().to_luma8();
+        for y in 0..185 {
+            for x in 0..img.width() {
+                img.put_pixel(x, y, image::Luma([128]));
+            }
+        }
+        let p = dir.path().join(name);
+        img.save(&p).unwrap();
+        p
+    };
+    let (cl, cr) = (cut(&left, "cut_l.png"), cut(&right, "cut_r.png"));
+    let j = json_report(run(&cl, &cr, Some(&s.join("session.toml"))));
+    let c = &j["free_space"];
+    let matched = j["matched_fraction"].as_f64().unwrap();
+    assert!((0.05..0.25).contains(&matched), "{matched}");
+    assert_eq!(c["usable"], false, "{c}");
+    assert_eq!(c["free_m"], serde_json::json!([0.0f64; 7].to_vec()), "{c}");
+    assert_eq!(c["nearest_obstacle_m"], 0.0, "{c}");
     // A rig of another size than the images is refused by name.
     let wrong = dir.path().join("rig.toml");
     std::fs::write(

@@ -14,7 +14,7 @@ use navcam::sim::render::thread_cpu_ns;
 use navcam::stereo::colormap::{ColorMap, render_disparity};
 use navcam::stereo::floor::{FloorFitter, FloorParams};
 use navcam::stereo::freespace::{FreeSpaceEstimator, FreeSpaceParams};
-use navcam::stereo::pipeline::{MIN_USABLE_MATCHED, f_theta};
+use navcam::stereo::pipeline::{MIN_USABLE_MATCHED, f_theta, known_free};
 use navcam::stereo::sgm::Paths;
 use navcam::stereo::{MatcherConfig, Method, StereoMatcher};
 use std::path::PathBuf;
@@ -109,6 +109,7 @@ fn free_space_report(
     // Centimetres are what the estimate resolves (2 cm bins).
     let cm = |v: f32| (v as f64 * 1000.0).round() / 1000.0;
     let f = f_theta(matched_fraction, &est.seen_estimate(), &free).map(cm);
+    let (free, nearest) = known_free(matched_fraction, &free, nearest);
     let (free, seen) = (free.map(cm), seen.map(cm));
     let (nearest, nearest_seen) = (nearest.map(cm), nearest_seen.map(cm));
     Ok(serde_json::json!({

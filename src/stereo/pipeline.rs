@@ -93,6 +93,35 @@ impl StereoOutput<'_> {
     pub fn f_theta(&self) -> FreeSpace {
         f_theta(self.matched_fraction, &self.seen_estimate, &self.free_space)
     }
+
+    /// What is known free and the nearest place in the path that is not, as reported: see
+    /// [`known_free`].
+    pub fn known_free(&self) -> (FreeSpace, Option<f32>) {
+        known_free(
+            self.matched_fraction,
+            &self.free_space,
+            self.nearest_obstacle_m,
+        )
+    }
+}
+
+/// The known-free distances and the nearest place in the path that is not known free, as
+/// `navcam disparity --free-space` reports them (`free_m`, `nearest_obstacle_m`): `free` and
+/// `nearest` where the frame is usable ([`MIN_USABLE_MATCHED`]); otherwise nothing is known
+/// free (0 everywhere, nearest 0), since too little matched for the floor evidence to mean
+/// anything: a few mismatched pixels on a plain wall at the robot's feet can pass for floor.
+/// (The agent uses no stereo distance from such a frame.) On the `stereo_sim` bench's fresh
+/// worlds this removed one of the three remaining overestimates of the nearest obstacle.
+pub fn known_free(
+    matched_fraction: f32,
+    free: &FreeSpace,
+    nearest: Option<f32>,
+) -> (FreeSpace, Option<f32>) {
+    if matched_fraction >= MIN_USABLE_MATCHED {
+        (*free, nearest)
+    } else {
+        ([0.0; 7], Some(0.0))
+    }
 }
 
 /// Least share of matched pixels for [`f_theta`] to trust that an obstacle not seen is not
