@@ -26,10 +26,9 @@
 //! `evidence_window_m` stretches, and the first stretch where, in any of six lateral strips,
 //! the camera should see the floor (the nominal rig's floor pixels there that the right camera
 //! sees too, counted once at construction) but matched less than `min_floor_seen` of them as
-//! floor ends the free
-//! distance. A blank wall (no matches at all)
-//! or anything else that hides the floor is thus not taken for open space; a floor too plain to
-//! match gives short, safe distances. When not even the nearest floor the camera can see (at
+//! floor ends the free distance. A blank wall (no matches at all) or anything else that hides
+//! the floor is thus not taken for open space; a floor too plain to match gives short, safe
+//! distances. When not even the nearest floor the camera can see (at
 //! the blind zone's edge) shows up, an obstacle may stand anywhere in the blind zone in front of
 //! it, and the free distance is 0: the robot has to turn or look again.
 //!
