@@ -65,9 +65,11 @@ def feature_side(arch: str, side: int = INPUT_SIDE) -> int:
     """Side of the last block's output."""
     for pooled in ARCHS[arch]:
         if pooled is None:
-            side = side - 3
+            side = side - 3  # conv 4x4, stride 1
+        elif pooled:
+            side = (side - 3) // 2  # conv 4x4, stride 1, then max-pool 2
         else:
-            side = (side - 4) // 2 + 1 if not pooled else (side - 3) // 2
+            side = (side - 4) // 2 + 1  # conv 4x4, stride 2
     return side
 
 

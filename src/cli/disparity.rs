@@ -14,7 +14,7 @@ use navcam::sim::render::thread_cpu_ns;
 use navcam::stereo::colormap::{ColorMap, render_disparity};
 use navcam::stereo::floor::{FloorFitter, FloorParams};
 use navcam::stereo::freespace::{FreeSpaceEstimator, FreeSpaceParams};
-use navcam::stereo::pipeline::{MIN_USABLE_MATCHED, f_theta, known_free};
+use navcam::stereo::pipeline::{f_theta, known_free, usable};
 use navcam::stereo::sgm::Paths;
 use navcam::stereo::{MatcherConfig, Method, StereoMatcher};
 use std::path::PathBuf;
@@ -114,7 +114,7 @@ fn free_space_report(
     let (nearest, nearest_seen) = (nearest.map(cm), nearest_seen.map(cm));
     Ok(serde_json::json!({
         "headings_deg": HEADINGS_DEG,
-        "usable": matched_fraction >= MIN_USABLE_MATCHED,
+        "usable": usable(matched_fraction),
         "f_theta_m": f,
         "free_m": free,
         "nearest_obstacle_m": nearest,

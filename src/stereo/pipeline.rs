@@ -81,12 +81,18 @@ pub struct StereoOutput<'a> {
 /// Least share of matched pixels for a frame's stereo result to be trusted.
 pub const MIN_USABLE_MATCHED: f32 = 0.25;
 
+/// Whether a frame with this share of matched pixels is worth using ([`MIN_USABLE_MATCHED`]):
+/// the one test behind [`StereoOutput::usable`], [`known_free`] and the CLI's `usable`.
+pub fn usable(matched_fraction: f32) -> bool {
+    matched_fraction >= MIN_USABLE_MATCHED
+}
+
 impl StereoOutput<'_> {
     /// Whether the result is worth using: enough pixels were really matched (a lens covered,
     /// a blank wall filling the view or a failed camera give few matches). The decision stage
     /// takes `free_space` and `nearest_obstacle_m` only when this holds.
     pub fn usable(&self) -> bool {
-        self.matched_fraction >= MIN_USABLE_MATCHED
+        usable(self.matched_fraction)
     }
 
     /// The best estimate of f(theta) by the simulator's definition: see [`f_theta`].
@@ -107,7 +113,7 @@ impl StereoOutput<'_> {
 
 /// The known-free distances and the nearest place in the path that is not known free, as
 /// `navcam disparity --free-space` reports them (`free_m`, `nearest_obstacle_m`): `free` and
-/// `nearest` where the frame is usable ([`MIN_USABLE_MATCHED`]); otherwise nothing is known
+/// `nearest` where the frame is [`usable`]; otherwise nothing is known
 /// free (0 everywhere, nearest 0), since too little matched for the floor evidence to mean
 /// anything: a few mismatched pixels on a plain wall at the robot's feet can pass for floor.
 /// (The agent uses no stereo distance from such a frame.) On the `stereo_sim` bench's fresh
@@ -117,7 +123,7 @@ pub fn known_free(
     free: &FreeSpace,
     nearest: Option<f32>,
 ) -> (FreeSpace, Option<f32>) {
-    if matched_fraction >= MIN_USABLE_MATCHED {
+    if usable(matched_fraction) {
         (*free, nearest)
     } else {
         ([0.0; 7], Some(0.0))
