@@ -1,7 +1,7 @@
 //! Stereo benchmark (`cargo bench --bench stereo`): the matchers at 320x240 with 64
 //! disparities and 640x480 with 128 (rendered floor-and-boxes scenes of the default rig, as
-//! the robot sees them), and on the real Middlebury motorcycle pair (bad-2.0 counting invalid
-//! pixels as errors, density), single-threaded and threaded; OpenCV's StereoSGBM runs on the
+//! the robot sees them), and on the real Middlebury motorcycle and aloe pairs (bad-2.0
+//! counting invalid pixels as errors, density), single-threaded and threaded; OpenCV's StereoSGBM runs on the
 //! same images in the same run through `deploy/stereo/opencv_sgbm.py` when Python with OpenCV
 //! is available (`NAVCAM_PYTHON`, default `/root/venv/bin/python`, else `python3`).
 //!
@@ -202,6 +202,8 @@ fn main() {
     let tmp = tempfile::tempdir().unwrap();
     let mb = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/middlebury-motorcycle");
     let (ml, mr, mgt) = common::motorcycle();
+    let al = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/middlebury-aloe");
+    let (alo, aro, agt) = common::aloe();
     let cases = vec![
         rendered("rig320x240", &Rig::default(), 64, tmp.path()),
         rendered(
@@ -220,6 +222,18 @@ fn main() {
                 mb.join("motorcycle_left.png"),
                 mb.join("motorcycle_right.png"),
                 Some(mb.join("disp0GT.png")),
+            ),
+        },
+        Case {
+            name: "middlebury-aloe",
+            left: alo,
+            right: aro,
+            gt: Some(agt),
+            num_disp: 64,
+            files: (
+                al.join("aloe_left.png"),
+                al.join("aloe_right.png"),
+                Some(al.join("disp0GT.png")),
             ),
         },
     ];

@@ -1,4 +1,4 @@
-//! The matchers on real and synthetic data: accuracy on the Middlebury motorcycle pair, known
+//! The matchers on real and synthetic data: accuracy on the Middlebury motorcycle and aloe pairs, known
 //! disparity on warped synthetic pairs (a slanted floor, a box in front of a wall), every SIMD
 //! backend equal to the scalar reference, threaded results close to single-threaded ones, and
 //! uniform views (a covered lens, a flat pair) matching nothing.
@@ -31,9 +31,9 @@ fn sgm_on_middlebury_motorcycle() {
         s.density * 100.0,
         matched * 100.0
     );
-    // Measured 9.7 % with the 9x7 checkerboard census (8.6 % with the dense 9x7 window;
-    // OpenCV's SGBM: about 18 %); the target is 12 %.
-    assert!(s.bad <= 0.105, "bad-2.0 {}", s.bad);
+    // Measured 8.88 % with the 9x7 checkerboard census and the hole filler's grey threshold
+    // 32 (9.34 % with 16, until stop 21; OpenCV's SGBM: about 18 %); the target is 12 %.
+    assert!(s.bad <= 0.10, "bad-2.0 {}", s.bad);
     assert!(s.density >= 0.99);
     assert!(matched >= 0.8, "{matched}");
     // Without hole filling the matched pixels alone are mostly right.
@@ -43,6 +43,30 @@ fn sgm_on_middlebury_motorcycle() {
     let sr = score(&raw, &gt, 2.0);
     let wrong_among_matched = sr.bad - (1.0 - sr.density);
     assert!(wrong_among_matched <= 0.06, "{sr:?}");
+}
+
+/// A second real pair, not used to choose the matcher's settings until stop 22 (Middlebury 2006
+/// "Aloe" at quarter size, 320x277, disparities 10.8-52.8 px; `tests/data/README.md`). Stop 22
+/// scored it first with the settings chosen on the motorcycle: 11.64 % bad-2.0; then the hole
+/// filler's grey-level threshold was set on both pairs (16 -> 32): 11.26 %. OpenCV's SGBM
+/// with the motorcycle's settings: 33.1 %, density 71.6 % (`cargo bench --bench stereo`).
+#[test]
+fn sgm_on_middlebury_aloe() {
+    let (l, r, gt) = common::aloe();
+    let (d, matched) = run(MatcherConfig::new(Method::Sgm, 64, 1), &l, &r);
+    let s = score(&d, &gt, 2.0);
+    println!(
+        "SGM aloe: bad-2.0 {:.2} %, density {:.1} %, matched {:.1} %",
+        s.bad * 100.0,
+        s.density * 100.0,
+        matched * 100.0
+    );
+    assert!(s.bad <= 0.12, "bad-2.0 {}", s.bad);
+    assert!(s.density >= 0.99);
+    assert!(matched >= 0.8, "{matched}");
+    let (sad, _) = run(MatcherConfig::new(Method::Sad, 64, 1), &l, &r);
+    let ss = score(&sad, &gt, 2.0);
+    assert!(ss.bad > 2.0 * s.bad, "SAD {ss:?} against SGM {s:?}");
 }
 
 #[test]

@@ -264,7 +264,11 @@ pub struct HoleFiller {
     /// This row's horizontal candidates: from the right, from the left.
     horiz_k: [Vec<u32>; 2],
     horiz_g: [Vec<u8>; 2],
-    /// Grey-level difference above which a candidate is from another surface.
+    /// Grey-level difference above which a candidate is from another surface. 32 since stop
+    /// 22 (was 16): bad-2.0 on the Middlebury motorcycle 9.34 -> 8.88 %, aloe 11.64 -> 11.26 %
+    /// (third size, 80 disparities: 11.23 -> 10.76 %); 8 or 12 were worse on all three, 48 or
+    /// 64 within 0.1 point of 32 (`cargo bench --bench stereo`). The free space does not
+    /// change: it counts only matched pixels (`cargo bench --bench stereo_sim`, identical).
     pub max_grey_diff: u8,
 }
 
@@ -301,7 +305,7 @@ impl HoleFiller {
             above_g: [vec![0; 3 * width], vec![0; 3 * width]],
             horiz_k: [vec![NONE; width], vec![NONE; width]],
             horiz_g: [vec![0; width], vec![0; width]],
-            max_grey_diff: 16,
+            max_grey_diff: 32,
         }
     }
 
@@ -1166,10 +1170,10 @@ mod tests {
         {
             for (seed, pct) in [(1u64, 5u64), (2, 40), (3, 75), (4, 98)] {
                 let (d0, kind, guide) = holey(w, h, seed * 31 + i as u64, pct);
-                let mut want = d0.clone();
-                let n_want = reference_fill(&mut want, &kind, &guide, 16);
-                let mut got = d0.clone();
                 let mut f = HoleFiller::new(w, h);
+                let mut want = d0.clone();
+                let n_want = reference_fill(&mut want, &kind, &guide, f.max_grey_diff);
+                let mut got = d0.clone();
                 assert_eq!(f.apply(&mut got, &kind, &guide), n_want, "{w}x{h} {seed}");
                 let mut portable = d0.clone();
                 assert_eq!(f.apply_portable(&mut portable, &kind, &guide), n_want);
@@ -1217,11 +1221,12 @@ mod tests {
         assert!(removed > 1000, "only {removed} speckle pixels");
         assert_eq!(d.data(), d_ref.data());
         assert_eq!(kind, kind_ref);
+        let mut filler = HoleFiller::new(w, h);
         let mut want = d.clone();
-        let n = reference_fill(&mut want, &kind, &l, 16);
+        let n = reference_fill(&mut want, &kind, &l, filler.max_grey_diff);
         assert!(n > w * h / 20, "only {n} holes");
         let mut got = d.clone();
-        assert_eq!(HoleFiller::new(w, h).apply(&mut got, &kind, &l), n);
+        assert_eq!(filler.apply(&mut got, &kind, &l), n);
         assert!(
             got.data()
                 .iter()

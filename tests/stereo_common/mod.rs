@@ -22,6 +22,16 @@ pub fn motorcycle() -> (Gray, Gray, FloatMap) {
     (l, r, gt)
 }
 
+/// The Middlebury 2006 Aloe pair (quarter size, from OpenCV's sample data) as grey images and
+/// its ground truth.
+pub fn aloe() -> (Gray, Gray, FloatMap) {
+    let l = navcam::imageio::read_gray(&data("middlebury-aloe/aloe_left.png")).unwrap();
+    let r = navcam::imageio::read_gray(&data("middlebury-aloe/aloe_right.png")).unwrap();
+    let gt =
+        navcam::stereo::eval::read_disparity_png16(&data("middlebury-aloe/disp0GT.png")).unwrap();
+    (l, r, gt)
+}
+
 /// A `w x h` crop of `img` at `(x0, y0)`.
 pub fn crop(img: &Gray, x0: usize, y0: usize, w: usize, h: usize) -> Gray {
     let mut out = Gray::new(w, h);
