@@ -31,9 +31,10 @@ fn sgm_on_middlebury_motorcycle() {
         s.density * 100.0,
         matched * 100.0
     );
-    // Measured 8.88 % with the 9x7 checkerboard census and the hole filler's grey threshold
-    // 32 (9.34 % with 16, until stop 21; OpenCV's SGBM: about 18 %); the target is 12 %.
-    assert!(s.bad <= 0.10, "bad-2.0 {}", s.bad);
+    // Measured 7.51 % with the 9x7 checkerboard census, P2 20 at intensity edges and the hole
+    // filler's grey threshold 32 (stop 21: 9.34 %; OpenCV's SGBM: about 18 %); the issue's
+    // target is 12 %.
+    assert!(s.bad <= 0.085, "bad-2.0 {}", s.bad);
     assert!(s.density >= 0.99);
     assert!(matched >= 0.8, "{matched}");
     // Without hole filling the matched pixels alone are mostly right.
@@ -48,8 +49,9 @@ fn sgm_on_middlebury_motorcycle() {
 /// A second real pair, not used to choose the matcher's settings until stop 22 (Middlebury 2006
 /// "Aloe" at quarter size, 320x277, disparities 10.8-52.8 px; `tests/data/README.md`). Stop 22
 /// scored it first with the settings chosen on the motorcycle: 11.64 % bad-2.0; then the hole
-/// filler's grey-level threshold was set on both pairs (16 -> 32): 11.26 %. OpenCV's SGBM
-/// with the motorcycle's settings: 33.1 %, density 71.6 % (`cargo bench --bench stereo`).
+/// filler's grey-level threshold (16 -> 32) and P2 at intensity edges (80 -> 20) were set on
+/// both pairs: 7.63 %. OpenCV's SGBM with the motorcycle's settings: 33.1 %, density 71.6 %
+/// (`cargo bench --bench stereo`).
 #[test]
 fn sgm_on_middlebury_aloe() {
     let (l, r, gt) = common::aloe();
@@ -61,7 +63,16 @@ fn sgm_on_middlebury_aloe() {
         s.density * 100.0,
         matched * 100.0
     );
-    assert!(s.bad <= 0.12, "bad-2.0 {}", s.bad);
+    assert!(s.bad <= 0.09, "bad-2.0 {}", s.bad);
+    // The lower P2 at intensity edges is what keeps the leaves' outlines: one P2 everywhere
+    // (measured 11.26 %) smooths the background across them.
+    let mut flat = MatcherConfig::new(Method::Sgm, 64, 1);
+    flat.sgm.p2_edge = flat.sgm.p2;
+    let sf = score(&run(flat, &l, &r).0, &gt, 2.0);
+    assert!(
+        sf.bad > s.bad + 0.02,
+        "one P2 {sf:?} against edge-aware {s:?}"
+    );
     assert!(s.density >= 0.99);
     assert!(matched >= 0.8, "{matched}");
     let (sad, _) = run(MatcherConfig::new(Method::Sad, 64, 1), &l, &r);
@@ -277,6 +288,15 @@ fn bad_sizes_and_parameters_are_errors() {
     let mut c = MatcherConfig::default();
     c.sgm.p1 = 200;
     assert!(StereoMatcher::new(64, 48, c).is_err());
+    let d = MatcherConfig::default().sgm;
+    for p2_edge in [d.p1 - 1, d.p2 + 1] {
+        let mut c = MatcherConfig::default();
+        c.sgm.p2_edge = p2_edge;
+        let e = StereoMatcher::new(64, 48, c)
+            .err()
+            .expect("a bad P2 at edges");
+        assert!(e.to_string().contains("P2 at edges"), "{e}");
+    }
     let mut c = MatcherConfig::new(Method::Sad, 64, 1);
     c.sad.window = 4;
     assert!(StereoMatcher::new(64, 48, c).is_err());

@@ -40,6 +40,21 @@
 //! machines.) Dropping a path (4 paths) was
 //! tried and gave obstacle overestimates beyond 0.2 m on the simulator sessions.
 //!
+//! **P2 at intensity edges** (stop 22). The penalty for a disparity jump along a path is P2 = 80
+//! (with costs of at most 32, strong smoothing) except where the left image's grey level
+//! steps by more than 16 between a pixel and its predecessor on that path, where it is 20: depth
+//! edges mostly lie on intensity edges, and plain or noisy surfaces keep the full smoothing
+//! (one P2 everywhere trades the two: P2 20 alone scored the Middlebury pairs as well, but left
+//! 173 of the 240 noisy simulator frames of seeds 2100..2112 under 25 % matched, against 97).
+//! bad-2.0, 64 disparities, 5 paths: Middlebury motorcycle 8.88 -> 7.51 %, aloe 11.26 ->
+//! 7.63 % (third size, 80 disparities: 10.76 -> 7.42 %); on 200 noisy simulator frames
+//! (`navcam sim dataset`, seed 910000) 51.9 -> 51.6 % against their true disparity. On
+//! `cargo bench --bench stereo_sim` (the reported f(theta) median; committed sessions, then
+//! fresh seeds 2000, 2100, 2200, 2300): 0.107 / 0.106 / 0.217 / 0.131 / 0.150 m ->
+//! 0.114 / 0.105 / 0.223 / 0.138 / 0.134 m, and the nearest obstacle overestimated by more
+//! than 0.2 m in 4 frames of the fresh sets -> 2 (worst +1.06 m -> +0.29 m). The per-pixel
+//! penalties of a row are computed once before its paths ([`EdgeRows::penalties`]).
+//!
 //! **Flat costs.** Where every right pixel a left pixel could match has the same census string
 //! (a uniform right view: a covered lens, a saturated or black image), its costs are equal at
 //! every disparity and the winner would come from where the paths start at the image border
@@ -84,8 +99,16 @@ pub struct SgmParams {
     pub census: CensusWindow,
     /// Penalty for a disparity change of one pixel between neighbours.
     pub p1: u8,
-    /// Penalty for larger disparity changes.
+    /// Penalty for larger disparity changes ...
     pub p2: u8,
+    /// ... and, where the left image's grey level steps by more than `edge_grey` between a
+    /// pixel and its predecessor on the path, this one (`p1..=p2`; `p2` disables). Depth
+    /// edges mostly lie on intensity edges, while a plain or noisy surface keeps the full
+    /// smoothing (Hirschmüller 2008 adapts P2 to the intensity step in the same spirit).
+    /// 20 since stop 22 (before: 80 everywhere); see the module documentation.
+    pub p2_edge: u8,
+    /// Grey-level step (0..255) above which `p2_edge` applies.
+    pub edge_grey: u8,
     /// Aggregation directions.
     pub paths: Paths,
     /// Uniqueness margin in percent: the best cost must beat every other disparity (beyond
@@ -108,6 +131,8 @@ impl Default for SgmParams {
             census: CensusWindow::W9X7_SPARSE,
             p1: 7,
             p2: 80,
+            p2_edge: 20,
+            edge_grey: 16,
             paths: Paths::Five,
             uniqueness: 5,
             lr_max_diff: Some(1),
@@ -188,6 +213,8 @@ struct Band {
     mincur: [Vec<u8>; 3],
     /// Horizontal path costs of the previous and current pixel.
     h: [Vec<u8>; 2],
+    /// P2 per pixel of the current row and path ([`EdgeRows::penalties`]).
+    p2s: [Vec<u8>; 5],
     wta: Winners,
     disp_r: Vec<i32>,
     right_min: Vec<u16>,
@@ -247,6 +274,12 @@ impl SgmMatcher {
                 params.census.bits()
             )));
         }
+        if params.p2_edge < params.p1 || params.p2_edge > params.p2 {
+            return Err(StereoError::BadParam(format!(
+                "P2 at edges {} (need P1 {} <= it <= P2 {})",
+                params.p2_edge, params.p1, params.p2
+            )));
+        }
         let threads = params.threads.clamp(1, MAX_BANDS).min(height.div_ceil(8));
         let backend = match params.backend {
             Some(b) if !b.is_available() => {
@@ -301,6 +334,7 @@ impl SgmMatcher {
                 minprev: [vec![0; width + 2], vec![0; width + 2], vec![0; width + 2]],
                 mincur: [vec![0; width + 2], vec![0; width + 2], vec![0; width + 2]],
                 h: [hvec(), hvec()],
+                p2s: std::array::from_fn(|_| vec![params.p2; width]),
                 wta: Winners::new(width),
                 disp_r: vec![0; width],
                 right_min: vec![0x7fff; width + d + 16],
@@ -423,6 +457,7 @@ impl SgmMatcher {
             unique_thr: &self.unique_thr,
             census_l: &self.census_l,
             census_r: &self.census_r,
+            guide: left.data(),
         };
         let backend = self.backend;
         let mut out_rows: &mut [f32] = out.data_mut();
@@ -495,6 +530,8 @@ struct Ctx<'a> {
     unique_thr: &'a [u16],
     census_l: &'a [u8],
     census_r: &'a [u8],
+    /// The left image (grey levels, row-major), for P2 at intensity edges.
+    guide: &'a [u8],
 }
 
 fn run_band(backend: Backend, ctx: &Ctx, band: &mut Band, out: &mut [f32], kind: &mut [u8]) {
@@ -532,6 +569,13 @@ fn band_generic<V: Lanes>(ctx: &Ctx, band: &mut Band, out: &mut [f32], kind: &mu
     // are summed before widening to u16.
     let narrow = 2 * (p.census.bits() + p.p2 as usize) <= 255;
 
+    let edges = Edges {
+        guide: ctx.guide,
+        w,
+        p2: p.p2,
+        p2_edge: p.p2_edge,
+        grey: p.edge_grey,
+    };
     reset_paths(band, w, d, ds);
     for y in rows.clone() {
         cost_row::<V>(ctx, y, band, cmax);
@@ -553,7 +597,8 @@ fn band_generic<V: Lanes>(ctx: &Ctx, band: &mut Band, out: &mut [f32], kind: &mu
                 &mut band.mincur,
                 Some(&mut band.h),
                 p.p1,
-                p.p2,
+                &mut band.p2s,
+                edges.rows(y, (y > rows.start).then(|| y - 1)),
                 narrow,
                 sum,
                 None,
@@ -599,7 +644,8 @@ fn band_generic<V: Lanes>(ctx: &Ctx, band: &mut Band, out: &mut [f32], kind: &mu
                 &mut band.mincur,
                 None,
                 p.p1,
-                p.p2,
+                &mut band.p2s,
+                edges.rows(y, Some(y + 1).filter(|&b| b < rows.end)),
                 narrow,
                 &mut band.sum,
                 Some(&band.volume[i..i + w * d]),
@@ -625,6 +671,88 @@ fn band_generic<V: Lanes>(ctx: &Ctx, band: &mut Band, out: &mut [f32], kind: &mu
                 &mut kind[o..o + w],
             );
         }
+    }
+}
+
+/// P2 per pixel from the left image's intensity steps ([`SgmParams::p2_edge`]).
+#[derive(Clone, Copy)]
+struct Edges<'a> {
+    guide: &'a [u8],
+    w: usize,
+    p2: u8,
+    p2_edge: u8,
+    grey: u8,
+}
+
+impl<'a> Edges<'a> {
+    /// Row `y` and the row its vertical paths come from (`None` at the band's first row).
+    fn rows(self, y: usize, from: Option<usize>) -> EdgeRows<'a> {
+        let row = |r: usize| &self.guide[r * self.w..(r + 1) * self.w];
+        EdgeRows {
+            edges: self,
+            cur: row(y),
+            prev: from.map(row),
+        }
+    }
+}
+
+/// One row's grey levels and its predecessor row's, for [`EdgeRows::penalties`].
+struct EdgeRows<'a> {
+    edges: Edges<'a>,
+    cur: &'a [u8],
+    prev: Option<&'a [u8]>,
+}
+
+impl EdgeRows<'_> {
+    /// P2 of every pixel of the row per path: `p2s[dir][x]` for the paths from the previous
+    /// row (dir 0..3: from `x - 1`, `x`, `x + 1` there), `p2s[3]` from the left neighbour,
+    /// `p2s[4]` from the right one. Where a predecessor is outside the image, `p2`.
+    fn penalties(&self, p2s: &mut [Vec<u8>; 5]) {
+        let e = self.edges;
+        let w = e.w;
+        if e.p2_edge == e.p2 {
+            for v in p2s.iter_mut() {
+                v[..w].fill(e.p2);
+            }
+            return;
+        }
+        let pick = |a: u8, b: u8| {
+            if a.abs_diff(b) > e.grey {
+                e.p2_edge
+            } else {
+                e.p2
+            }
+        };
+        let g = self.cur;
+        let [up_left, up, up_right, from_left, from_right] = p2s;
+        match self.prev {
+            Some(gp) => {
+                for x in 0..w {
+                    up[x] = pick(g[x], gp[x]);
+                }
+                up_left[0] = e.p2;
+                for x in 1..w {
+                    up_left[x] = pick(g[x], gp[x - 1]);
+                }
+                for x in 0..w - 1 {
+                    up_right[x] = pick(g[x], gp[x + 1]);
+                }
+                up_right[w - 1] = e.p2;
+            }
+            None => {
+                for v in [up_left, up, up_right] {
+                    v[..w].fill(e.p2);
+                }
+            }
+        }
+        from_left[0] = e.p2;
+        for x in 1..w {
+            from_left[x] = pick(g[x], g[x - 1]);
+        }
+        for x in 0..w - 1 {
+            from_right[x] = pick(g[x], g[x + 1]);
+        }
+        from_right[w - 1] = e.p2;
     }
 }
 
@@ -777,17 +905,20 @@ unsafe fn pass_row_any<V: Lanes>(
     mincur: &mut [Vec<u8>; 3],
     h: Option<&mut [Vec<u8>; 2]>,
     p1: u8,
-    p2: u8,
+    p2s: &mut [Vec<u8>; 5],
+    rows: EdgeRows,
     narrow: bool,
     sum: &mut [u16],
     init: Option<&[u16]>,
 ) {
+    rows.penalties(p2s);
+    let p2s = &*p2s;
     // One arm runs, so each may move `h`.
     macro_rules! go {
         ($nk:literal) => {
             unsafe {
                 pass_row::<V, $nk>(
-                    w, d, cost, prev, cur, minprev, mincur, h, p1, p2, narrow, sum, init,
+                    w, d, cost, prev, cur, minprev, mincur, h, p1, p2s, narrow, sum, init,
                 )
             }
         };
@@ -929,7 +1060,7 @@ unsafe fn pass_row<V: Lanes, const NK: usize>(
     mincur: &mut [Vec<u8>; 3],
     h: Option<&mut [Vec<u8>; 2]>,
     p1: u8,
-    p2: u8,
+    p2s: &[Vec<u8>; 5],
     narrow: bool,
     sum: &mut [u16],
     init: Option<&[u16]>,
@@ -941,7 +1072,6 @@ unsafe fn pass_row<V: Lanes, const NK: usize>(
     let nk = if NK > 0 { NK } else { d / bl };
     debug_assert_eq!(nk * bl, d);
     let vp1 = B::<V>::splat(p1);
-    let vp2 = B::<V>::splat(p2);
     let c = cost.as_ptr();
     let s = sum.as_mut_ptr();
     let pp = [prev[0].as_ptr(), prev[1].as_ptr(), prev[2].as_ptr()];
@@ -963,9 +1093,10 @@ unsafe fn pass_row<V: Lanes, const NK: usize>(
             for dir in 0..3 {
                 let m = minprev[dir][x + dir]; // predecessor x - 1 + dir, stored at +1
                 mp[dir] = B::<V>::splat(m);
-                mp2[dir] = B::<V>::splat(m.saturating_add(p2));
+                mp2[dir] = B::<V>::splat(m.saturating_add(p2s[dir][x]));
             }
-            let hm = hz.mins(vp2, p2);
+            let p2 = p2s[3][x];
+            let hm = hz.mins(B::<V>::splat(p2), p2);
             for k in 0..nk {
                 let off = PAD + k * bl;
                 let cv = B::<V>::load(c.add(x * d + k * bl));
@@ -1019,7 +1150,8 @@ unsafe fn pass_row<V: Lanes, const NK: usize>(
         // Right to left.
         let mut hz = HPath::<B<V>, NK>::new(hz.prev, hz.cur, d);
         for x in (0..w).rev() {
-            let hm = hz.mins(vp2, p2);
+            let p2 = p2s[4][x];
+            let hm = hz.mins(B::<V>::splat(p2), p2);
             let mut mn = B::<V>::splat(0xff);
             for k in 0..nk {
                 let off = PAD + k * bl;
@@ -1344,6 +1476,12 @@ mod tests {
         });
         let start: Vec<u16> = (0..w * d).map(|i| (i % 500) as u16).collect();
         let mut sum = vec![0u16; w * d];
+        // P2 per pixel and path as at intensity edges: 20 at some pixels, 80 elsewhere.
+        let p2s: [Vec<u8>; 5] = std::array::from_fn(|k| {
+            (0..w)
+                .map(|x| if (x * 7 + k * 3) % 5 == 0 { 20 } else { 80 })
+                .collect()
+        });
         // SAFETY: every buffer has the sizes pass_row requires.
         unsafe {
             pass_row::<V, NK>(
@@ -1356,7 +1494,7 @@ mod tests {
                 &mut mincur,
                 Some(&mut h),
                 7,
-                80,
+                &p2s,
                 true,
                 &mut sum,
                 init.then_some(&start[..]),
