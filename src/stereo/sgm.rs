@@ -716,43 +716,35 @@ impl EdgeRows<'_> {
             }
             return;
         }
-        let pick = |a: u8, b: u8| {
-            if a.abs_diff(b) > e.grey {
-                e.p2_edge
-            } else {
-                e.p2
+        let (p2, p2e, t) = (e.p2, e.p2_edge, e.grey);
+        // out[i] = P2 for the step from b[i] to a[i] (zipped slices: no bounds checks, so the
+        // loops vectorise).
+        let pick = |out: &mut [u8], a: &[u8], b: &[u8]| {
+            for ((o, &a), &b) in out.iter_mut().zip(a).zip(b) {
+                *o = if a.abs_diff(b) > t { p2e } else { p2 };
             }
         };
-        let g = self.cur;
+        let g = &self.cur[..w];
         let [up_left, up, up_right, from_left, from_right] = p2s;
         match self.prev {
             Some(gp) => {
-                for x in 0..w {
-                    up[x] = pick(g[x], gp[x]);
-                }
-                up_left[0] = e.p2;
-                for x in 1..w {
-                    up_left[x] = pick(g[x], gp[x - 1]);
-                }
-                for x in 0..w - 1 {
-                    up_right[x] = pick(g[x], gp[x + 1]);
-                }
-                up_right[w - 1] = e.p2;
+                let gp = &gp[..w];
+                pick(&mut up[..w], g, gp);
+                up_left[0] = p2;
+                pick(&mut up_left[1..w], &g[1..], gp);
+                pick(&mut up_right[..w - 1], g, &gp[1..]);
+                up_right[w - 1] = p2;
             }
             None => {
                 for v in [up_left, up, up_right] {
-                    v[..w].fill(e.p2);
+                    v[..w].fill(p2);
                 }
             }
         }
-        from_left[0] = e.p2;
-        for x in 1..w {
-            from_left[x] = pick(g[x], g[x - 1]);
-        }
-        for x in 0..w - 1 {
-            from_right[x] = pick(g[x], g[x + 1]);
-        }
-        from_right[w - 1] = e.p2;
+        from_left[0] = p2;
+        pick(&mut from_left[1..w], &g[1..], g);
+        pick(&mut from_right[..w - 1], g, &g[1..]);
+        from_right[w - 1] = p2;
     }
 }
 
@@ -1084,6 +1076,7 @@ unsafe fn pass_row<V: Lanes, const NK: usize>(
     };
     // SAFETY: where there is a horizontal path, both buffers hold d + 2 * PAD bytes.
     let mut hz = unsafe { HPath::<B<V>, NK>::new(hp, hc, d) };
+    let pv: [&[u8]; 5] = std::array::from_fn(|k| &p2s[k][..w]);
 
     unsafe {
         for x in 0..w {
@@ -1093,9 +1086,10 @@ unsafe fn pass_row<V: Lanes, const NK: usize>(
             for dir in 0..3 {
                 let m = minprev[dir][x + dir]; // predecessor x - 1 + dir, stored at +1
                 mp[dir] = B::<V>::splat(m);
-                mp2[dir] = B::<V>::splat(m.saturating_add(p2s[dir][x]));
+                // SAFETY (here and below): x < w, the slices' length.
+                mp2[dir] = B::<V>::splat(m.saturating_add(*pv[dir].get_unchecked(x)));
             }
-            let p2 = p2s[3][x];
+            let p2 = *pv[3].get_unchecked(x);
             let hm = hz.mins(B::<V>::splat(p2), p2);
             for k in 0..nk {
                 let off = PAD + k * bl;
@@ -1150,7 +1144,7 @@ unsafe fn pass_row<V: Lanes, const NK: usize>(
         // Right to left.
         let mut hz = HPath::<B<V>, NK>::new(hz.prev, hz.cur, d);
         for x in (0..w).rev() {
-            let p2 = p2s[4][x];
+            let p2 = *pv[4].get_unchecked(x);
             let hm = hz.mins(B::<V>::splat(p2), p2);
             let mut mn = B::<V>::splat(0xff);
             for k in 0..nk {
