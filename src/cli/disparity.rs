@@ -53,7 +53,7 @@ pub struct Args {
     #[arg(long, default_value_t = 1)]
     threads: usize,
     /// SGM aggregation paths: 5 (one pass) or 8 (two passes: about 40 % slower, fewer streaks;
-    /// Middlebury bad-2.0 motorcycle 8.9 -> 8.5 %, aloe 11.3 -> 9.7 %).
+    /// Middlebury bad-2.0 motorcycle 7.5 -> 7.2 %, aloe 7.6 -> 7.2 %).
     #[arg(long, default_value_t = 5)]
     paths: u8,
     /// Leave invalid pixels as inf instead of filling holes.
