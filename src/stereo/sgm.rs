@@ -1533,6 +1533,37 @@ mod tests {
     }
 
     #[test]
+    fn p2_is_lowered_only_across_intensity_steps() {
+        // Two rows of 5 pixels: the current row steps from 10 to 60 between x = 1 and 2; the
+        // row above is 10 except a 30 at x = 3 (a step of 20 from 10, of 30 from 60).
+        let guide = [10u8, 10, 10, 30, 10, 10, 10, 60, 60, 60];
+        let e = Edges {
+            guide: &guide,
+            w: 5,
+            p2: 80,
+            p2_edge: 20,
+            grey: 16,
+        };
+        let mut p2s: [Vec<u8>; 5] = std::array::from_fn(|_| vec![0; 5]);
+        e.rows(1, Some(0)).penalties(&mut p2s);
+        let [up_left, up, up_right, from_left, from_right] = &p2s;
+        // Predecessors outside the row keep P2.
+        assert_eq!(from_left, &[80, 80, 20, 80, 80]);
+        assert_eq!(from_right, &[80, 20, 80, 80, 80]);
+        assert_eq!(up, &[80, 80, 20, 20, 20]);
+        assert_eq!(up_left, &[80, 80, 20, 20, 20]);
+        assert_eq!(up_right, &[80, 80, 20, 20, 80]);
+        // A band's first row has no row above: P2 for its vertical paths.
+        e.rows(1, None).penalties(&mut p2s);
+        assert!(p2s[..3].iter().all(|v| v.iter().all(|&p| p == 80)));
+        assert_eq!(p2s[3], [80, 80, 20, 80, 80]);
+        // p2_edge = p2 disables it.
+        let off = Edges { p2_edge: 80, ..e };
+        off.rows(1, Some(0)).penalties(&mut p2s);
+        assert!(p2s.iter().all(|v| v.iter().all(|&p| p == 80)));
+    }
+
+    #[test]
     fn flat_rows_match_a_direct_check() {
         // Rows with runs of equal census strings of many lengths, against the definition:
         // left pixel x is flat iff the right pixels x - lim + 1 ..= x (lim = min(x + 1, nd))
