@@ -166,10 +166,14 @@ pub struct PseudoParams {
 /// denser (slower, Middlebury bad-2.0 8.55 % against 9.66 %) window over the agent's
 /// checkerboard-sampled default. With the sampled one, the committed `sim-walk-furnished`
 /// session's labels fell from 94.3 % to 92.7 % precision (both with no floor pixel: see
-/// models/README.md, "Stereo pseudo-labels").
+/// models/README.md, "Stereo pseudo-labels"). It also keeps one P2 everywhere (the matcher's
+/// lower P2 across intensity edges, stop 22, thinned the labels of the held-out worlds
+/// 4000-4009: floor pixels 307 -> 184 at precision 1.000 -> 0.886, not-floor 92,132 -> 75,630;
+/// the thresholds here were tuned with one P2).
 fn dense_census_stereo() -> PipelineConfig {
     let mut c = PipelineConfig::default();
     c.matcher.sgm.census = crate::stereo::census::CensusWindow::W9X7;
+    c.matcher.sgm.p2_edge = c.matcher.sgm.p2;
     c
 }
 
