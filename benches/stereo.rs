@@ -183,6 +183,20 @@ fn rendered(name: &'static str, rig: &Rig, num_disp: usize, dir: &Path) -> Case 
     }
 }
 
+/// A committed Middlebury pair at 64 disparities.
+fn middlebury(name: &'static str, scene: &str) -> Case {
+    let (left, right, gt) = common::middlebury(scene);
+    let [l, r, g] = common::middlebury_files(scene);
+    Case {
+        name,
+        left,
+        right,
+        gt: Some(gt),
+        num_disp: 64,
+        files: (l, r, Some(g)),
+    }
+}
+
 fn main() {
     // `cargo bench` passes --bench; a filter word selects cases by name.
     let filter: Option<String> = std::env::args().skip(1).find(|a| !a.starts_with('-'));
@@ -200,10 +214,6 @@ fn main() {
     );
 
     let tmp = tempfile::tempdir().unwrap();
-    let mb = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/middlebury-motorcycle");
-    let (ml, mr, mgt) = common::motorcycle();
-    let al = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/middlebury-aloe");
-    let (alo, aro, agt) = common::aloe();
     let cases = vec![
         rendered("rig320x240", &Rig::default(), 64, tmp.path()),
         rendered(
@@ -212,30 +222,8 @@ fn main() {
             128,
             tmp.path(),
         ),
-        Case {
-            name: "middlebury-motorcycle",
-            left: ml,
-            right: mr,
-            gt: Some(mgt),
-            num_disp: 64,
-            files: (
-                mb.join("motorcycle_left.png"),
-                mb.join("motorcycle_right.png"),
-                Some(mb.join("disp0GT.png")),
-            ),
-        },
-        Case {
-            name: "middlebury-aloe",
-            left: alo,
-            right: aro,
-            gt: Some(agt),
-            num_disp: 64,
-            files: (
-                al.join("aloe_left.png"),
-                al.join("aloe_right.png"),
-                Some(al.join("disp0GT.png")),
-            ),
-        },
+        middlebury("middlebury-motorcycle", "motorcycle"),
+        middlebury("middlebury-aloe", "aloe"),
     ];
     let py = python();
     if py.is_none() {

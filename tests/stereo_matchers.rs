@@ -7,7 +7,7 @@
 mod common;
 
 use navcam::image::FloatMap;
-use navcam::stereo::eval::score;
+use navcam::stereo::eval::{Scores, score};
 use navcam::stereo::sgm::{Paths, SgmMatcher, SgmParams};
 use navcam::stereo::simd::Backend;
 use navcam::stereo::{MatcherConfig, Method, StereoMatcher};
@@ -20,17 +20,25 @@ fn run(config: MatcherConfig, l: &navcam::image::Gray, r: &navcam::image::Gray) 
     (out, matched)
 }
 
-#[test]
-fn sgm_on_middlebury_motorcycle() {
-    let (l, r, gt) = common::motorcycle();
+/// The default SGM (64 disparities, one thread) on a committed Middlebury pair: its scores
+/// at bad-2.0 and its matched share, printed.
+fn sgm_on_middlebury(scene: &str) -> (Scores, f64) {
+    let (l, r, gt) = common::middlebury(scene);
     let (d, matched) = run(MatcherConfig::new(Method::Sgm, 64, 1), &l, &r);
     let s = score(&d, &gt, 2.0);
     println!(
-        "SGM motorcycle: bad-2.0 {:.2} %, density {:.1} %, matched {:.1} %",
+        "SGM {scene}: bad-2.0 {:.2} %, density {:.1} %, matched {:.1} %",
         s.bad * 100.0,
         s.density * 100.0,
         matched * 100.0
     );
+    (s, matched)
+}
+
+#[test]
+fn sgm_on_middlebury_motorcycle() {
+    let (l, r, gt) = common::motorcycle();
+    let (s, matched) = sgm_on_middlebury("motorcycle");
     // Measured 7.51 % with the 9x7 checkerboard census, P2 20 at intensity edges and the hole
     // filler's grey threshold 32 (stop 21: 9.34 %; OpenCV's SGBM: about 18 %); the issue's
     // target is 12 %.
@@ -55,14 +63,7 @@ fn sgm_on_middlebury_motorcycle() {
 #[test]
 fn sgm_on_middlebury_aloe() {
     let (l, r, gt) = common::aloe();
-    let (d, matched) = run(MatcherConfig::new(Method::Sgm, 64, 1), &l, &r);
-    let s = score(&d, &gt, 2.0);
-    println!(
-        "SGM aloe: bad-2.0 {:.2} %, density {:.1} %, matched {:.1} %",
-        s.bad * 100.0,
-        s.density * 100.0,
-        matched * 100.0
-    );
+    let (s, matched) = sgm_on_middlebury("aloe");
     assert!(s.bad <= 0.09, "bad-2.0 {}", s.bad);
     // The lower P2 at intensity edges is what keeps the leaves' outlines: one P2 everywhere
     // (measured 11.26 %) smooths the background across them.

@@ -12,24 +12,35 @@ pub fn data(rel: &str) -> PathBuf {
         .join(rel)
 }
 
-/// The Middlebury motorcycle pair as grey images and its ground truth.
-pub fn motorcycle() -> (Gray, Gray, FloatMap) {
-    let l = navcam::imageio::read_gray(&data("middlebury-motorcycle/motorcycle_left.png")).unwrap();
-    let r =
-        navcam::imageio::read_gray(&data("middlebury-motorcycle/motorcycle_right.png")).unwrap();
-    let gt = navcam::stereo::eval::read_disparity_png16(&data("middlebury-motorcycle/disp0GT.png"))
-        .unwrap();
-    (l, r, gt)
+/// The files of a committed Middlebury pair `tests/data/middlebury-SCENE/`: left, right and
+/// ground truth (16-bit PNG, `tests/data/README.md`).
+pub fn middlebury_files(scene: &str) -> [PathBuf; 3] {
+    let dir = data(&format!("middlebury-{scene}"));
+    [
+        dir.join(format!("{scene}_left.png")),
+        dir.join(format!("{scene}_right.png")),
+        dir.join("disp0GT.png"),
+    ]
 }
 
-/// The Middlebury 2006 Aloe pair (quarter size, from OpenCV's sample data) as grey images and
-/// its ground truth.
+/// A committed Middlebury pair as grey images and its ground truth.
+pub fn middlebury(scene: &str) -> (Gray, Gray, FloatMap) {
+    let [l, r, gt] = middlebury_files(scene);
+    (
+        navcam::imageio::read_gray(&l).unwrap(),
+        navcam::imageio::read_gray(&r).unwrap(),
+        navcam::stereo::eval::read_disparity_png16(&gt).unwrap(),
+    )
+}
+
+/// The Middlebury 2014 motorcycle pair (quarter size, from scikit-image).
+pub fn motorcycle() -> (Gray, Gray, FloatMap) {
+    middlebury("motorcycle")
+}
+
+/// The Middlebury 2006 Aloe pair (quarter size, from OpenCV's sample data).
 pub fn aloe() -> (Gray, Gray, FloatMap) {
-    let l = navcam::imageio::read_gray(&data("middlebury-aloe/aloe_left.png")).unwrap();
-    let r = navcam::imageio::read_gray(&data("middlebury-aloe/aloe_right.png")).unwrap();
-    let gt =
-        navcam::stereo::eval::read_disparity_png16(&data("middlebury-aloe/disp0GT.png")).unwrap();
-    (l, r, gt)
+    middlebury("aloe")
 }
 
 /// A `w x h` crop of `img` at `(x0, y0)`.
