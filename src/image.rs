@@ -290,6 +290,39 @@ pub fn halve(src: &Gray, dst: &mut Gray) {
     }
 }
 
+/// The 3x3 binomial blur (`[1 2 1]` down and across, / 16, rounded to nearest; borders
+/// replicate the edge pixels) of `src` into `dst` (same size, reshaped if not), with `row`
+/// (at least `src.width()` long) as scratch: no allocation. It halves the standard deviation
+/// of pixel noise (to 0.375 of it for white noise) and keeps texture coarser than a pixel or two.
+pub fn binomial3(src: &Gray, dst: &mut Gray, row: &mut [u16]) {
+    let (w, h) = src.size();
+    dst.reshape(w, h);
+    if w == 0 || h == 0 {
+        return;
+    }
+    let row = &mut row[..w];
+    for y in 0..h {
+        let (a, b, c) = (
+            src.row(y.saturating_sub(1)),
+            src.row(y),
+            src.row((y + 1).min(h - 1)),
+        );
+        for (((r, &a), &b), &c) in row.iter_mut().zip(a).zip(b).zip(c) {
+            *r = a as u16 + 2 * b as u16 + c as u16;
+        }
+        let out = dst.row_mut(y);
+        if w == 1 {
+            out[0] = ((4 * row[0] + 8) >> 4) as u8;
+            continue;
+        }
+        out[0] = ((3 * row[0] + row[1] + 8) >> 4) as u8;
+        for x in 1..w - 1 {
+            out[x] = ((row[x - 1] + 2 * row[x] + row[x + 1] + 8) >> 4) as u8;
+        }
+        out[w - 1] = ((row[w - 2] + 3 * row[w - 1] + 8) >> 4) as u8;
+    }
+}
+
 /// Resizes the whole of `src` into `dst`'s size (box filter; see [`resample_region_rgb`]).
 pub fn resize_rgb(src: &Rgb, dst: &mut Rgb) {
     resample_region_rgb(src, (0, 0, src.width, src.height), dst);
@@ -341,6 +374,43 @@ mod tests {
         let mut dst = Gray::new(3, 1);
         halve(&src, &mut dst);
         assert_eq!(dst.data(), &[3, 0, 255]);
+    }
+
+    #[test]
+    fn binomial3_weights_borders_and_rounding() {
+        // A single bright pixel spreads as the outer product of [1 2 1] / 16.
+        let mut src = Gray::new(5, 4);
+        src.set(2, 1, 160);
+        let (mut dst, mut row) = (Gray::default(), vec![0u16; 5]);
+        binomial3(&src, &mut dst, &mut row);
+        assert_eq!(dst.size(), (5, 4));
+        #[rustfmt::skip]
+        let want = [
+            0, 10, 20, 10, 0,
+            0, 20, 40, 20, 0,
+            0, 10, 20, 10, 0,
+            0, 0, 0, 0, 0,
+        ];
+        assert_eq!(dst.data(), &want);
+        // Constant images stay constant (borders replicate), and a corner pixel sees itself
+        // with weight 9/16: 9 * 16 / 16 = 9.
+        let flat = Gray::filled(3, 3, 77);
+        binomial3(&flat, &mut dst, &mut row);
+        assert!(dst.data().iter().all(|&v| v == 77));
+        let mut corner = Gray::new(3, 3);
+        corner.set(0, 0, 16);
+        binomial3(&corner, &mut dst, &mut row);
+        assert_eq!(dst.get(0, 0), 9);
+        // Halves round up: a weight of 1/16 of 8 is 0.5 -> 1.
+        let mut half = Gray::new(3, 3);
+        half.set(0, 0, 8);
+        binomial3(&half, &mut dst, &mut row);
+        assert_eq!(dst.get(2, 2), 0);
+        assert_eq!(dst.get(1, 1), 1);
+        // One-pixel-wide images work.
+        let tall = Gray::from_vec(1, 3, vec![0, 64, 0]).unwrap();
+        binomial3(&tall, &mut dst, &mut row);
+        assert_eq!(dst.data(), &[16, 32, 16]);
     }
 
     #[test]

@@ -238,8 +238,10 @@ fn free_space_per_heading_on_a_simulated_pair_with_its_rig() {
     );
     assert!((seen[3] - 0.92).abs() <= 0.15, "straight ahead {}", seen[3]);
     assert!(!f["floor"]["fallback"].is_null());
-    // Enough of this frame is matched: f(theta) is the seen-obstacle distance.
+    // Enough of this frame is matched: f(theta) is the seen-obstacle distance, and the pair
+    // as captured was good enough (no second look at a denoised copy).
     assert_eq!(f["usable"], true);
+    assert_eq!(j["denoised"], false);
     assert_eq!(get("f_theta_m"), seen);
     // A blank grey pair matches nothing: not seeing an obstacle there says nothing, so
     // f(theta) falls back on the floor seen free, which is none.
@@ -280,6 +282,19 @@ fn free_space_per_heading_on_a_simulated_pair_with_its_rig() {
     let c = &j["free_space"];
     let matched = j["matched_fraction"].as_f64().unwrap();
     assert!((0.05..0.25).contains(&matched), "{matched}");
+    // Under a quarter matched: the matcher looked again at a denoised copy (a grey band
+    // has nothing to gain from it); `--no-denoise` says never.
+    assert_eq!(j["denoised"], true);
+    let out = navcam()
+        .args(["disparity", "--no-denoise", "--left"])
+        .arg(&cl)
+        .arg("--right")
+        .arg(&cr)
+        .arg("--out")
+        .arg(dir.path().join("d.pfm"))
+        .output()
+        .unwrap();
+    assert_eq!(json_report(out)["denoised"], false);
     assert_eq!(c["usable"], false, "{c}");
     assert_eq!(c["free_m"], serde_json::json!([0.0f64; 7].to_vec()), "{c}");
     assert_eq!(c["nearest_obstacle_m"], 0.0, "{c}");

@@ -1,5 +1,6 @@
 //! The per-frame path of the stereo stage does not allocate: rectification, matching (SGM and
-//! SAD), post-processing, floor fit and free space run on buffers made at construction. A
+//! SAD, and the second look at a denoised pair), post-processing, floor fit and free space run
+//! on buffers made at construction. A
 //! counting global allocator checks it (this binary holds a single test so nothing else runs
 //! meanwhile).
 
@@ -65,6 +66,19 @@ fn the_per_frame_path_does_not_allocate() {
         }
         let n = ALLOCS.load(Ordering::Relaxed) - before;
         assert_eq!(n, 0, "{method:?} {paths:?}: {n} allocations per two frames");
+        // A pair that matches nothing (a covered lens) takes the second look at a denoised
+        // copy (`MatcherConfig::denoise_below`), from buffers of its own as well.
+        let dark = Gray::filled(l.width(), l.height(), 3);
+        let before = ALLOCS.load(Ordering::Relaxed);
+        for _ in 0..2 {
+            let out = p.process(&l, &dark).unwrap();
+            assert!(out.denoised && out.matched_fraction < 0.25);
+        }
+        let n = ALLOCS.load(Ordering::Relaxed) - before;
+        assert_eq!(
+            n, 0,
+            "{method:?} {paths:?}, second look: {n} allocations per two frames"
+        );
     }
 
     // Rectification into caller-owned images.

@@ -1,7 +1,8 @@
 //! The matchers on real and synthetic data: accuracy on the Middlebury motorcycle and aloe pairs, known
 //! disparity on warped synthetic pairs (a slanted floor, a box in front of a wall), every SIMD
-//! backend equal to the scalar reference, threaded results close to single-threaded ones, and
-//! uniform views (a covered lens, a flat pair) matching nothing.
+//! backend equal to the scalar reference, threaded results close to single-threaded ones,
+//! uniform views (a covered lens, a flat pair) matching nothing, and the second look at a
+//! denoised copy of a faint, noisy pair.
 
 #[path = "stereo_common/mod.rs"]
 mod common;
@@ -380,4 +381,111 @@ fn a_uniform_view_matches_nothing() {
     );
     let (_, matched) = run(sad, &l, &r);
     assert!(matched >= 0.5, "SAD on the textured pair matched {matched}");
+}
+
+/// A pair whose texture varies by a few grey levels under sensor noise of the same size (a
+/// plain carpet on a webcam): `contrast` scales the texture about mid-grey, then each image
+/// gets its own uniform noise of +-`noise` levels. Constant disparity 12.
+fn faint_noisy_pair(
+    contrast: f32,
+    noise: f32,
+    seed: u64,
+) -> (navcam::image::Gray, navcam::image::Gray) {
+    let (l, r, _) = common::warped_pair(320, 240, seed, |_, _| 12.0);
+    let mut s = seed.wrapping_mul(0x2545_f491_4f6c_dd1d) | 1;
+    let mut noisy = |img: &navcam::image::Gray| {
+        let mut out = img.clone();
+        for v in out.data_mut() {
+            s ^= s << 13;
+            s ^= s >> 7;
+            s ^= s << 17;
+            let u = (s >> 40) as f32 / (1u64 << 24) as f32 * 2.0 - 1.0;
+            *v = (128.0 + (*v as f32 - 128.0) * contrast + u * noise)
+                .round()
+                .clamp(0.0, 255.0) as u8;
+        }
+        out
+    };
+    (noisy(&l), noisy(&r))
+}
+
+/// Share of the pixels (away from the left border) matched within 2 px of the true 12 (bad-2.0).
+fn right_share(d: &FloatMap) -> f64 {
+    let (w, h) = d.size();
+    let (mut n, mut ok) = (0, 0);
+    for y in 0..h {
+        for x in 16..w {
+            n += 1;
+            ok += ((d.get(x, y) - 12.0).abs() <= 2.0) as usize;
+        }
+    }
+    ok as f64 / n as f64
+}
+
+#[test]
+fn a_faint_noisy_pair_gets_a_second_look_at_a_denoised_copy() {
+    let (l, r) = faint_noisy_pair(0.08, 8.0, 5);
+    let mut once = MatcherConfig::new(Method::Sgm, 64, 1);
+    once.denoise_below = 0.0;
+    once.fill = false;
+    let mut twice = once.clone();
+    twice.denoise_below = MatcherConfig::default().denoise_below;
+    let (d1, m1) = run(once, &l, &r);
+    let mut m = StereoMatcher::new(320, 240, twice.clone()).unwrap();
+    let mut d2 = FloatMap::default();
+    m.compute(&l, &r, &mut d2).unwrap();
+    let m2 = m.matched_pixels() as f64 / (320.0 * 240.0);
+    let (ok1, ok2) = (right_share(&d1), right_share(&d2));
+    println!(
+        "faint noisy pair: once matched {m1:.3} right {ok1:.3}; second look matched {m2:.3} right {ok2:.3}"
+    );
+    assert!(
+        m1 < twice.denoise_below as f64,
+        "the pair should be hard: {m1}"
+    );
+    assert!(m.denoised(), "no second look at {m1:.3} matched");
+    assert!(
+        m2 > m1 + 0.2 && ok2 > ok1 + 0.2,
+        "second look: {m2:.3} / {ok2:.3} against {m1:.3} / {ok1:.3}"
+    );
+    // What it matched is mostly right.
+    assert!(ok2 >= 0.9 * m2, "matched {m2:.3}, right {ok2:.3}");
+
+    // A clean pair matches well the first time: no second look, the same result as without.
+    let (l, r, _) = common::warped_pair(320, 240, 9, |_, _| 12.0);
+    let mut m = StereoMatcher::new(320, 240, twice).unwrap();
+    m.compute(&l, &r, &mut d2).unwrap();
+    assert!(!m.denoised());
+    let (d1, _) = run(
+        {
+            let mut c = MatcherConfig::new(Method::Sgm, 64, 1);
+            c.fill = false;
+            c.denoise_below = 0.0;
+            c
+        },
+        &l,
+        &r,
+    );
+    assert_eq!(d1.data(), d2.data());
+}
+
+#[test]
+fn the_second_look_is_checked_and_can_be_turned_off() {
+    for bad in [-0.1, 1.5, f32::NAN] {
+        let mut c = MatcherConfig::default();
+        c.denoise_below = bad;
+        let e = StereoMatcher::new(64, 48, c).err().expect("a bad share");
+        assert!(e.to_string().contains("denoise_below"), "{e}");
+    }
+    // Off: a flat pair (nothing matches) is not looked at twice.
+    let g = navcam::image::Gray::filled(64, 48, 128);
+    let mut c = MatcherConfig::default();
+    c.denoise_below = 0.0;
+    let mut m = StereoMatcher::new(64, 48, c).unwrap();
+    let mut out = FloatMap::default();
+    m.compute(&g, &g, &mut out).unwrap();
+    assert!(!m.denoised());
+    let mut m = StereoMatcher::new(64, 48, MatcherConfig::default()).unwrap();
+    m.compute(&g, &g, &mut out).unwrap();
+    assert!(m.denoised());
 }

@@ -59,6 +59,10 @@ pub struct Args {
     /// Leave invalid pixels as inf instead of filling holes.
     #[arg(long)]
     no_fill: bool,
+    /// Never match a denoised (3x3-blurred) copy of the pair again when under 25 % of its
+    /// pixels matched (the JSON line's `denoised` says whether that second look was taken).
+    #[arg(long)]
+    no_denoise: bool,
     /// Also fit the floor and report, as `free_space` in the JSON line, the free distance per
     /// heading (-30..30 deg): `f_theta_m` (the simulator's definition of f(theta): up to the
     /// first seen obstacle), `free_m` (only as far as the floor is seen free), and
@@ -163,6 +167,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     if args.no_fill {
         config.fill = false;
     }
+    if args.no_denoise {
+        config.denoise_below = 0.0;
+    }
     let (w, h) = left.size();
     let mut matcher = StereoMatcher::new(w, h, config).context("building the matcher")?;
     let mut disp = FloatMap::new(w, h);
@@ -209,6 +216,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         "min_ms": times[0],
         "cpu_ms": cpu[cpu.len() / 2],
         "matched_fraction": matched_fraction,
+        "denoised": matcher.denoised(),
         "density": valid as f64 / n,
         "out": args.out.display().to_string(),
         "png": args.png.as_ref().map(|p| p.display().to_string()),

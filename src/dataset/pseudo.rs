@@ -169,11 +169,13 @@ pub struct PseudoParams {
 /// models/README.md, "Stereo pseudo-labels"). It also keeps one P2 everywhere (the matcher's
 /// lower P2 across intensity edges, stop 22, thinned the labels of the held-out worlds
 /// 4000-4009: floor pixels 307 -> 184 at precision 1.000 -> 0.886, not-floor 92,132 -> 75,630;
-/// the thresholds here were tuned with one P2).
+/// the thresholds here were tuned with one P2), and never matches a blurred pair again
+/// (stop 23's second look for frames under 25 % matched: labels come from the pair as seen).
 fn dense_census_stereo() -> PipelineConfig {
     let mut c = PipelineConfig::default();
     c.matcher.sgm.census = crate::stereo::census::CensusWindow::W9X7;
     c.matcher.sgm.p2_edge = c.matcher.sgm.p2;
+    c.matcher.denoise_below = 0.0;
     c
 }
 

@@ -6,7 +6,8 @@
 //! - [`post`]: speckle removal and the edge-aware hole filling that replaces the thesis's WLS
 //!   filter.
 //! - [`StereoMatcher`]: one of the two matchers plus post-processing, built once for an image
-//!   size and disparity range; what the CLI and the pipeline call.
+//!   size and disparity range, with a second look at a denoised pair where too little matched
+//!   ([`MatcherConfig::denoise_below`]); what the CLI and the pipeline call.
 //! - [`colormap`]: JET, grey, HSV and BONE renderings as OpenCV draws them.
 //! - [`eval`]: Middlebury-style scores (bad-N counting invalid pixels as errors, density).
 //! - [`floor`], [`freespace`], [`pipeline`]: the floor plane fitted from disparity, the stereo
@@ -83,6 +84,18 @@ pub struct MatcherConfig {
     pub speckle_range: f32,
     /// Edge-aware hole filling (SGM's invalid pixels get an interpolated disparity).
     pub fill: bool,
+    /// A second look at a denoised pair: when fewer than this share of the pixels matched,
+    /// both images are blurred ([`crate::image::binomial3`]) and matched again, and that
+    /// result is kept ([`StereoMatcher::denoised`]); 0 never. The default is the share under
+    /// which the agent does not use a frame at all ([`pipeline::MIN_USABLE_MATCHED`]), so the
+    /// second look only ever costs time on frames that would otherwise say nothing. Sensor
+    /// noise and JPEG blocks swamp a low-contrast floor's texture (a carpet's grey levels vary
+    /// by a few units) and census bits flip; the blur halves the noise and keeps texture
+    /// coarser than a pixel. It is not the default for every frame: on the clean Middlebury
+    /// pairs it costs bad-2.0 (motorcycle 7.48 -> 8.69 %, aloe 7.60 -> 9.51 %), and on the
+    /// `stereo_sim` bench's noisy worlds, blurring every frame gave nearest-obstacle
+    /// overestimates (up to +1.20 m) that the unblurred frames did not.
+    pub denoise_below: f32,
 }
 
 impl Default for MatcherConfig {
@@ -95,6 +108,7 @@ impl Default for MatcherConfig {
             speckle_size: 100,
             speckle_range: 1.0,
             fill: true,
+            denoise_below: pipeline::MIN_USABLE_MATCHED,
         }
     }
 }
@@ -128,6 +142,10 @@ pub struct StereoMatcher {
     filler: post::HoleFiller,
     kind: Vec<u8>,
     raw_valid: usize,
+    /// The denoised pair of the second look, and the blur's scratch row.
+    smooth: (Gray, Gray),
+    smooth_row: Vec<u16>,
+    denoised: bool,
 }
 
 impl StereoMatcher {
@@ -150,6 +168,12 @@ impl StereoMatcher {
                 },
             )?),
         };
+        if !(0.0..=1.0).contains(&config.denoise_below) {
+            return Err(StereoError::BadParam(format!(
+                "denoise_below {} (a share of the pixels, 0..=1)",
+                config.denoise_below
+            )));
+        }
         if config.speckle_range.is_nan() || config.speckle_range < 0.0 {
             return Err(StereoError::BadParam(format!(
                 "speckle range {}",
@@ -163,6 +187,9 @@ impl StereoMatcher {
             filler: post::HoleFiller::new(width, height),
             kind: vec![0; width * height],
             raw_valid: 0,
+            smooth: (Gray::new(width, height), Gray::new(width, height)),
+            smooth_row: vec![0; width],
+            denoised: false,
         })
     }
 
@@ -197,8 +224,37 @@ impl StereoMatcher {
         self.raw_valid
     }
 
-    /// Matches a rectified grey pair into `out` (reshaped to the image size).
+    /// Whether the last result came from the second look at the denoised pair
+    /// ([`MatcherConfig::denoise_below`]).
+    pub fn denoised(&self) -> bool {
+        self.denoised
+    }
+
+    /// Matches a rectified grey pair into `out` (reshaped to the image size); where too little
+    /// matched, matches the denoised pair again and keeps that ([`MatcherConfig::denoise_below`]).
     pub fn compute(
+        &mut self,
+        left: &Gray,
+        right: &Gray,
+        out: &mut FloatMap,
+    ) -> Result<(), StereoError> {
+        self.denoised = false;
+        self.compute_once(left, right, out)?;
+        let n = left.width() * left.height();
+        if (self.raw_valid as f64) < self.config.denoise_below as f64 * n as f64 {
+            // Moved out and back so that `compute_once` can borrow `self` (no allocation).
+            let (mut l, mut r) = std::mem::take(&mut self.smooth);
+            crate::image::binomial3(left, &mut l, &mut self.smooth_row);
+            crate::image::binomial3(right, &mut r, &mut self.smooth_row);
+            let res = self.compute_once(&l, &r, out);
+            self.smooth = (l, r);
+            res?;
+            self.denoised = true;
+        }
+        Ok(())
+    }
+
+    fn compute_once(
         &mut self,
         left: &Gray,
         right: &Gray,

@@ -76,6 +76,9 @@ pub struct StereoOutput<'a> {
     pub seen_estimate: FreeSpace,
     /// Share of pixels matched before hole filling.
     pub matched_fraction: f32,
+    /// Whether the matcher took its second look at the denoised pair (too little of the pair
+    /// as captured matched: [`super::MatcherConfig::denoise_below`]).
+    pub denoised: bool,
 }
 
 /// Least share of matched pixels for a frame's stereo result to be trusted.
@@ -224,6 +227,7 @@ impl StereoPipeline {
             free_space: self.free_space,
             nearest_obstacle_m: self.nearest,
             matched_fraction: self.matcher.matched_pixels() as f32 / n,
+            denoised: self.matcher.denoised(),
         })
     }
 
