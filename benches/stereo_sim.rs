@@ -9,7 +9,9 @@
 //!   none. Stop 15 chose `F_THETA_MIN_MATCHED` on seeds 2000..2012 (checked on 2100..2112);
 //!   nothing else was tuned on these worlds.
 //!
-//! [`StereoPipeline`] runs on every pair with the default rig. Per frame it prints the stereo
+//! [`StereoPipeline`] runs on every pair with the default rig (so frames under 25 % matched
+//! get the matcher's second look at a denoised copy, counted per set as "matched again
+//! denoised"). Per frame it prints the stereo
 //! distances (known free, seen, the reported f(theta)) and the true f(theta); per set, first
 //! over every frame as `navcam disparity --free-space` reports it (`f_theta_m`,
 //! `nearest_obstacle_m`), then over the frames stereo calls usable: the median
@@ -182,6 +184,8 @@ impl Over {
 struct Score {
     frames: u32,
     unusable: u32,
+    /// Frames matched a second time from a denoised copy (`MatcherConfig::denoise_below`).
+    denoised: u32,
     errs: Vec<f32>,
     errs_seen: Vec<f32>,
     /// `nearest_obstacle_m` (with `free_space`'s straight heading).
@@ -204,8 +208,9 @@ impl Score {
         let (m, ms) = (median(&mut self.errs), median(&mut self.errs_seen));
         let ma = median(&mut self.errs_all);
         println!(
-            "{name}: {} frames, {} unusable, {} heading values",
+            "{name}: {} frames ({} matched again denoised), {} unusable, {} heading values",
             self.frames,
+            self.denoised,
             self.unusable,
             self.errs.len()
         );
@@ -231,7 +236,7 @@ impl Score {
         );
         println!(
             "{}",
-            serde_json::json!({"set": name, "frames": self.frames, "unusable": self.unusable,
+            serde_json::json!({"set": name, "frames": self.frames, "denoised": self.denoised, "unusable": self.unusable,
                 "reported_median_abs_err_m": ma, "reported_near_frames": self.near_all.err.len(),
                 "reported_near_overestimated": self.near_all.count(),
                 "reported_worst_overestimate_m": self.near_all.worst,
@@ -249,6 +254,7 @@ fn score(dirs: &[PathBuf], rig: &Rig, pipe: &mut StereoPipeline) -> Score {
     let mut s = Score {
         frames: 0,
         unusable: 0,
+        denoised: 0,
         errs: Vec::new(),
         errs_seen: Vec::new(),
         near: Over::new(),
@@ -283,6 +289,7 @@ fn score(dirs: &[PathBuf], rig: &Rig, pipe: &mut StereoPipeline) -> Score {
             }
             s.frames += 1;
             let out = pipe.process(&l, &r).unwrap();
+            s.denoised += out.denoised as u32;
             let name = format!(
                 "{}#{}",
                 dir.file_name().unwrap().to_string_lossy(),
