@@ -472,15 +472,19 @@ fn a_faint_noisy_pair_gets_a_second_look_at_a_denoised_copy() {
 #[test]
 fn the_second_look_is_checked_and_can_be_turned_off() {
     for bad in [-0.1, 1.5, f32::NAN] {
-        let mut c = MatcherConfig::default();
-        c.denoise_below = bad;
+        let c = MatcherConfig {
+            denoise_below: bad,
+            ..Default::default()
+        };
         let e = StereoMatcher::new(64, 48, c).err().expect("a bad share");
         assert!(e.to_string().contains("denoise_below"), "{e}");
     }
     // Off: a flat pair (nothing matches) is not looked at twice.
     let g = navcam::image::Gray::filled(64, 48, 128);
-    let mut c = MatcherConfig::default();
-    c.denoise_below = 0.0;
+    let c = MatcherConfig {
+        denoise_below: 0.0,
+        ..Default::default()
+    };
     let mut m = StereoMatcher::new(64, 48, c).unwrap();
     let mut out = FloatMap::default();
     m.compute(&g, &g, &mut out).unwrap();
