@@ -181,3 +181,52 @@ fn a_blank_wall_ahead_is_not_free_space() {
     }
     assert!(r.nearest.is_some_and(|n| n <= 1.35), "{:?}", r.nearest);
 }
+
+#[test]
+fn a_plain_wall_along_the_corridors_edge_ends_what_is_known_free() {
+    // A flat grey wall beside the path, from beside the robot to 3 m ahead, 3 cm inside the
+    // straight corridor's left edge. Its face gives no matches and its foot and top are lines
+    // converging on the vanishing point (no vertical edge to match, as with a wall seen at a
+    // grazing angle); the corridor's edge strip still shows nine tenths of its floor. Only
+    // the columns where the floor ends under the blank face tell that it is there.
+    let rig = Rig::default();
+    let boxes = [SceneBox {
+        x: (0.0, 3.0),
+        y: (0.27, 1.0),
+        top: 0.6,
+        plain: true,
+    }];
+    let (l, _, _) = render(&rig, &boxes, 6.0, false);
+    let (r, _, _) = render(&rig, &boxes, 6.0, true);
+    let truth = true_free(&boxes, 6.0);
+    assert_eq!(truth[3], 0.0, "{truth:?}");
+    let mut results = Vec::new();
+    for rows in [0, PipelineConfig::default().free.floor_end_rows] {
+        let mut config = PipelineConfig::default();
+        config.free.floor_end_rows = rows;
+        let mut p = StereoPipeline::new(&rig, config).unwrap();
+        let out = p.process(&l, &r).unwrap();
+        println!(
+            "floor_end_rows {rows}: free {:?} nearest {:?} truth {truth:?}",
+            out.free_space, out.nearest_obstacle_m
+        );
+        results.push((
+            out.free_space[3],
+            out.nearest_obstacle_m,
+            p.visible_from_m(),
+        ));
+    }
+    // Without the floor-end scan the wall is missed: the corridor looks free far beyond
+    // (measured 1.44 m).
+    let (f_off, _, _) = results[0];
+    assert!(f_off >= 1.3, "without floor ends: {f_off}");
+    // With it, what is known free ends where the camera first sees the wall's foot (the wall
+    // beside the robot, in the blind zone, is out of view).
+    let (f_on, nearest, visible_from) = results[1];
+    let limit = visible_from as f32 + 0.05;
+    assert!(
+        f_on <= limit,
+        "straight ahead {f_on}, first visible floor {visible_from}"
+    );
+    assert!(nearest.is_some_and(|n| n <= limit), "{nearest:?}");
+}

@@ -178,6 +178,9 @@ impl Perceiver {
             1 => (w, h, rig.clone()),
             2 => {
                 stereo.matcher.num_disp = stereo.matcher.num_disp.div_ceil(2).max(16);
+                // The floor-end scan's rows are image rows: the same stretch of floor at half
+                // the height.
+                stereo.free.floor_end_rows = stereo.free.floor_end_rows.div_ceil(2);
                 (w / 2, h / 2, rig.scaled_to((w / 2) as u32, (h / 2) as u32))
             }
             s => {

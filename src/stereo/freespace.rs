@@ -32,6 +32,16 @@
 //! the blind zone's edge) shows up, an obstacle may stand anywhere in the blind zone in front of
 //! it, and the free distance is 0: the robot has to turn or look again.
 //!
+//! **Floor ends.** The floor evidence judges shares of strips 10 cm wide, so a plain wall at a
+//! grazing angle that clips the corridor's edge by a few centimetres, leaving most of the edge
+//! strip's floor in view, passes it, and a plain surface gives no obstacle points either. So each
+//! image column is also scanned up from the bottom for where its floor ends: the lowest floor
+//! pixel with (almost) no floor in the `floor_end_rows` pixels above it, as under a blank face.
+//! That pixel may be a baseboard's top edge (floor-like disparity within the noise), so the
+//! wall's foot is placed on its ray `floor_end_lift_m` above the floor, nearer than its floor
+//! projection; where `floor_end_min_cols` such feet fall within one `obstacle_window_m` of a
+//! corridor, what is known free ends at the first ([`FreeSpaceParams::floor_end_rows`]).
+//!
 //! **What the camera cannot see.** The default rig sees the floor only from about 0.8 m ahead
 //! (its lowest ray, 48.8 deg below the horizon from 0.95 m) and 30.5 deg to each side. Nothing is
 //! assumed about the unseen floor: no points, no obstacle. This blind zone at the robot's feet is
@@ -95,6 +105,26 @@ pub struct FreeSpaceParams {
     /// whose points spread along the corridor (a box's side or a wall just clipping the
     /// corridor's edge), stops it where it begins, not where one bin first holds enough.
     pub obstacle_window_m: f64,
+    /// Floor ends (for what is known free; 0 disables): an image column's floor ends at its
+    /// lowest floor pixel above which at most `floor_end_max_floor` of the next this many
+    /// pixels are floor (a blank wall or box face above a matched floor); where
+    /// `floor_end_min_cols` columns' ends fall within one `obstacle_window_m` of a corridor,
+    /// the known-free distance ends at the first of them. This catches what the floor
+    /// evidence cannot: a plain wall at a grazing angle that clips the corridor's edge leaves
+    /// most of the edge strip's floor in view, and a plain surface gives no obstacle points.
+    /// On the `stereo_sim` bench's six fresh sets (seeds 2000..2512) it removed the last
+    /// three overestimates of the nearest obstacle (worst +0.29 m -> +0.17 m), all such walls
+    /// with a baseboard; the known-free distance's median error rose by 0.0-0.12 m.
+    pub floor_end_rows: usize,
+    pub floor_end_max_floor: usize,
+    pub floor_end_min_cols: u32,
+    /// The most a floor end is assumed to stand above the floor (m): the last pixel that
+    /// passed for floor may be a baseboard's top edge (its disparity is the floor's within the
+    /// noise), and projected onto the floor it would put the wall's foot ~9 % too far (and
+    /// outside the corridor). Placing it on its ray at this height (or the floor test's
+    /// threshold there, if lower) is the conservative choice: on the bench, the same rule with
+    /// the pixel on the floor left one of the three overestimates (+0.26 m).
+    pub floor_end_lift_m: f64,
 }
 
 impl Default for FreeSpaceParams {
@@ -110,6 +140,10 @@ impl Default for FreeSpaceParams {
             min_floor_seen: 0.1,
             evidence_window_m: 0.1,
             obstacle_window_m: 0.2,
+            floor_end_rows: 20,
+            floor_end_max_floor: 2,
+            floor_end_min_cols: 3,
+            floor_end_lift_m: 0.10,
         }
     }
 }
@@ -155,6 +189,10 @@ pub struct FreeSpaceEstimator {
     /// run across the bottom row: the best estimate of f(theta) ([`FreeSpaceEstimator::seen_estimate`]).
     estimate: FreeSpace,
     nearest_seen: Option<f32>,
+    /// Per pixel of the last frame: 1 where matched as floor (for the floor-end scan).
+    is_floor: Vec<u8>,
+    /// Per heading and bin: image columns whose floor ends there (`floor_end_rows`).
+    floor_end: Vec<u32>,
 }
 
 impl FreeSpaceEstimator {
@@ -205,6 +243,8 @@ impl FreeSpaceEstimator {
             clear: [FREE_CAP_M as f32; 7],
             estimate: [FREE_CAP_M as f32; 7],
             nearest_seen: None,
+            is_floor: vec![0; (rig.width * rig.height) as usize],
+            floor_end: vec![0; 7 * nbins],
             params,
             rig: rig.clone(),
         }
@@ -239,6 +279,54 @@ impl FreeSpaceEstimator {
         self.estimate
     }
 
+    /// Per image column, up from the bottom: the first floor pixel above which at most
+    /// `floor_end_max_floor` of the next `floor_end_rows` pixels are floor is where that
+    /// column's floor ends. Its foot point (see [`FreeSpaceParams::floor_end_lift_m`]) is
+    /// counted, per heading whose corridor holds it, in `floor_end`.
+    fn scan_floor_ends(&mut self, disp: &FloatMap, fit: &FloorFit) {
+        let p = &self.params;
+        let (w, h) = disp.size();
+        let (rows, nb) = (p.floor_end_rows, self.nbins);
+        let half = CORRIDOR_WIDTH_M / 2.0;
+        for u in 0..w {
+            for v in (rows..h).rev() {
+                if self.is_floor[v * w + u] == 0 {
+                    continue;
+                }
+                let above = (v - rows..v)
+                    .filter(|&y| self.is_floor[y * w + u] == 1)
+                    .count();
+                if above > p.floor_end_max_floor {
+                    continue;
+                }
+                let (uf, vf) = (u as f64, v as f64);
+                let (dfl, d) = (fit.disparity_at(uf, vf), disp.get(u, v) as f64);
+                if dfl > 0.0 && d > 0.0 {
+                    // This pixel passed for floor, so it may stand up to the floor test's
+                    // threshold above it (capped at `floor_end_lift_m`): the foot of the
+                    // surface above it is then nearer along the pixel's ray, at that height.
+                    let lift = p
+                        .min_height_m
+                        .max(3.0 * fit.height_sigma(dfl, d, p.sigma_d))
+                        .min(p.floor_end_lift_m);
+                    let k = ((fit.height_m - lift) / fit.height_m).max(0.0);
+                    let q = fit.robot_point(&self.rig, uf, vf, dfl);
+                    let (x, y) = (q[0] * k, q[1] * k);
+                    for (i, &(c, s)) in self.dirs.iter().enumerate() {
+                        let (along, lateral) = (x * c + y * s, -x * s + y * c);
+                        if along > 0.0 && lateral.abs() <= half {
+                            let bin = (along / p.bin_m) as usize;
+                            if bin < nb {
+                                self.floor_end[i * nb + bin] += 1;
+                            }
+                        }
+                    }
+                }
+                break;
+            }
+        }
+    }
+
     /// Free distance per heading and the nearest obstacle in the path (`theta = 0`, `None` when
     /// the corridor is seen free up to `range_m`) from `disp` and the floor `fit`. Both end at
     /// the first obstacle or at the first stretch without floor evidence, whichever is nearer.
@@ -254,7 +342,8 @@ impl FreeSpaceEstimator {
         matched: Option<&[u8]>,
         fit: &FloorFit,
     ) -> (FreeSpace, Option<f32>) {
-        let p = &self.params;
+        // A copy (plain numbers, no allocation), so that `self` can be borrowed mutably below.
+        let p = &self.params.clone();
         let half = CORRIDOR_WIDTH_M / 2.0;
         self.hist.fill(0);
         self.floor.fill(0);
@@ -262,6 +351,12 @@ impl FreeSpaceEstimator {
         self.bottom_run = [(0, 0, usize::MAX); 7];
         let h = disp.height();
         let nb = self.nbins;
+        // The floor-end scan needs the per-pixel floor flags of an image of the rig's size.
+        let ends = p.floor_end_rows > 0 && self.is_floor.len() == disp.width() * h;
+        if ends {
+            self.is_floor.fill(0);
+            self.floor_end.fill(0);
+        }
         for v in 0..h {
             let row = disp.row(v);
             let w = row.len();
@@ -280,6 +375,9 @@ impl FreeSpaceEstimator {
                     continue;
                 }
                 let q = fit.robot_point(&self.rig, uf, vf, df);
+                if is_floor && ends {
+                    self.is_floor[v * w + u] = 1;
+                }
                 if is_floor {
                     for (i, &(c, s)) in self.dirs.iter().enumerate() {
                         let (along, lateral) = (q[0] * c + q[1] * s, -q[0] * s + q[1] * c);
@@ -314,6 +412,9 @@ impl FreeSpaceEstimator {
                     }
                 }
             }
+        }
+        if ends {
+            self.scan_floor_ends(disp, fit);
         }
         let mut free = [FREE_CAP_M as f32; 7];
         let mut nearest = None;
@@ -381,6 +482,25 @@ impl FreeSpaceEstimator {
                     acc -= bins[b];
                     if b + owin < nb {
                         acc += bins[b + owin];
+                    }
+                }
+            }
+            // Where enough columns' floor ends within one obstacle window, a surface hides
+            // the floor: the window's first such column ends what is known free.
+            if ends {
+                let fe = &self.floor_end[i * nb..(i + 1) * nb];
+                let ow = owin.max(1);
+                let mut acc: u32 = 0;
+                for b in 0..((stop / p.bin_m) as usize).min(nb) {
+                    acc += fe[b];
+                    if b >= ow {
+                        acc -= fe[b - ow];
+                    }
+                    if acc >= p.floor_end_min_cols {
+                        let from = b + 1 - ow.min(b + 1);
+                        let first = (from..=b).find(|&k| fe[k] > 0).unwrap_or(b);
+                        stop = stop.min(first as f64 * p.bin_m);
+                        break;
                     }
                 }
             }
@@ -661,15 +781,30 @@ mod tests {
         // little farther out.
         assert!(free[0] <= 1.45 && free[6] <= 1.45, "{free:?}");
         assert!(nearest.is_some_and(|n| n <= 1.3));
-        // With the check disabled the missing floor would count as free.
+        // With both checks disabled the missing floor would count as free.
         let mut off = FreeSpaceEstimator::new(
+            &rig,
+            FreeSpaceParams {
+                min_floor_seen: 0.0,
+                floor_end_rows: 0,
+                ..Default::default()
+            },
+        );
+        assert_eq!(off.compute(&disp, &FloorFit::nominal(&rig)).0, [2.0; 7]);
+        // The floor ends alone: every column's floor ends at 1.3 m, placed on its ray at up
+        // to 10 cm above the floor (1.3 * 0.85 / 0.95 = 1.16 m on the optical axis).
+        let mut ends = FreeSpaceEstimator::new(
             &rig,
             FreeSpaceParams {
                 min_floor_seen: 0.0,
                 ..Default::default()
             },
         );
-        assert_eq!(off.compute(&disp, &FloorFit::nominal(&rig)).0, [2.0; 7]);
+        let (free, _) = ends.compute(&disp, &FloorFit::nominal(&rig));
+        assert!(
+            free[1..6].iter().all(|&f| (1.05..=1.3).contains(&f)),
+            "{free:?}"
+        );
     }
 
     #[test]
