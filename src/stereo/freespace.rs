@@ -114,9 +114,13 @@ pub struct FreeSpaceParams {
     /// most of the edge strip's floor in view, and a plain surface gives no obstacle points.
     /// On the `stereo_sim` bench's six fresh sets (seeds 2000..2512) it removed the last
     /// three overestimates of the nearest obstacle (worst +0.29 m -> +0.17 m), all such walls
-    /// with a baseboard; the known-free distance's median error rose by 0.0-0.12 m.
+    /// with a baseboard, and on two sets first run after it was chosen (2600.., 2700..) one of
+    /// +0.50 m; the known-free distance's median error rose by 0.0-0.13 m. The agent's
+    /// half-size stereo uses half the rows.
     pub floor_end_rows: usize,
+    /// Floor pixels allowed among those `floor_end_rows` (stray matches on a blank face).
     pub floor_end_max_floor: usize,
+    /// Column ends within one obstacle window that end a corridor's known-free distance.
     pub floor_end_min_cols: u32,
     /// The most a floor end is assumed to stand above the floor (m): the last pixel that
     /// passed for floor may be a baseboard's top edge (its disparity is the floor's within the
