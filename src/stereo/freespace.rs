@@ -346,8 +346,7 @@ impl FreeSpaceEstimator {
         matched: Option<&[u8]>,
         fit: &FloorFit,
     ) -> (FreeSpace, Option<f32>) {
-        // A copy (plain numbers, no allocation), so that `self` can be borrowed mutably below.
-        let p = &self.params.clone();
+        let p = &self.params;
         let half = CORRIDOR_WIDTH_M / 2.0;
         self.hist.fill(0);
         self.floor.fill(0);
@@ -420,6 +419,7 @@ impl FreeSpaceEstimator {
         if ends {
             self.scan_floor_ends(disp, fit);
         }
+        let p = &self.params;
         let mut free = [FREE_CAP_M as f32; 7];
         let mut nearest = None;
         self.nearest_seen = None;
