@@ -56,7 +56,7 @@ stage=$(mktemp -d)
 trap 'rm -rf "$stage"' EXIT
 mkdir -p "$stage/bin" "$stage/models"
 cp "$bin" "$stage/bin/navcam"
-cp models/*.onnx "$stage/models/" 2>/dev/null || true
+cp models/*.onnx models/*.json "$stage/models/" 2>/dev/null || true
 cp models/README.md "$stage/models/" 2>/dev/null || true
 cp README.md "$stage/"
 cp "$config" "$stage/navcam.toml"

@@ -186,7 +186,7 @@ fn eval_json(out: &std::process::Output) -> (serde_json::Value, String) {
 #[test]
 fn eval_chooses_the_pipeline_by_the_data_and_finds_the_models_from_anywhere() {
     // The held-out simulator masks of tests/data/classify/sim, once as *.floor.png (scored with
-    // --pipeline mask-gt from the source tree) and once as plain PNGs (the thesis's layout),
+    // --pipeline mask-fused from the source tree) and once as plain PNGs (the thesis's layout),
     // scored with no --pipeline and no --model from another working directory: the same
     // pipeline and model must be chosen, and give the same figures.
     let sim = data("classify/sim");
@@ -198,7 +198,7 @@ fn eval_chooses_the_pipeline_by_the_data_and_finds_the_models_from_anywhere() {
             "--data",
             sim.to_str().unwrap(),
             "--pipeline",
-            "mask-gt",
+            "mask-fused",
         ])
         .output()
         .unwrap();
@@ -222,7 +222,7 @@ fn eval_chooses_the_pipeline_by_the_data_and_finds_the_models_from_anywhere() {
         .output()
         .unwrap();
     let (got, err) = eval_json(&out);
-    assert!(err.contains("pipeline mask-gt"), "{err}");
+    assert!(err.contains("pipeline mask-fused"), "{err}");
     assert_eq!(got["n"], n as u64);
     assert_eq!(got["confusion"], want["confusion"], "{err}");
 
@@ -238,7 +238,7 @@ fn eval_chooses_the_pipeline_by_the_data_and_finds_the_models_from_anywhere() {
         .output()
         .unwrap();
     let (got, err) = eval_json(&out);
-    assert!(err.contains("pipeline seg"), "{err}");
+    assert!(err.contains("pipeline seg-fused"), "{err}");
     assert_eq!(got["n"], 1);
     let photos_dir = photos.path().to_str().unwrap();
     let err = failing(&["eval", "--data", photos_dir, "--pipeline", "mask-gt"]);
@@ -314,5 +314,111 @@ fn eval_mask_geom_reads_the_free_distances_off_the_ground_truth_masks() {
     assert!(
         blind >= 3,
         "only {blind} samples with everything in the blind zone"
+    );
+}
+
+#[test]
+fn eval_mask_fused_combines_the_classifier_with_the_masks_geometry() {
+    // On the 12 held-out simulator masks: `mask-fused --verbose` shows, per sample, exactly the
+    // probabilities `mask-gt` gives and the free distances `mask-geom` reads, and its label is
+    // the committed weights' (models/fusion.json) verdict on them, recomputed here.
+    let sim = data("classify/sim");
+    let sim = sim.to_str().unwrap();
+    let run = |pipeline: &str| {
+        let out = navcam(&["eval", "--data", sim, "--pipeline", pipeline, "--verbose"]);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let text = String::from_utf8(out.stdout).unwrap();
+        let rows: std::collections::BTreeMap<String, (String, String)> = text
+            .lines()
+            .filter_map(|l| {
+                let mut it = l.split('\t');
+                Some((
+                    it.next()?.to_owned(),
+                    (it.next()?.to_owned(), it.next()?.to_owned()),
+                ))
+            })
+            .collect();
+        rows
+    };
+    let (fused, net, geom) = (run("mask-fused"), run("mask-gt"), run("mask-geom"));
+    assert_eq!(fused.len(), 12);
+    let nums = |s: &str| -> Vec<f32> {
+        let inside = s.split('[').nth(1).unwrap().split(']').next().unwrap();
+        inside.split(", ").map(|v| v.parse().unwrap()).collect()
+    };
+    let weights: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(format!("{}/models/fusion.json", env!("CARGO_MANIFEST_DIR")))
+            .unwrap(),
+    )
+    .unwrap();
+    let w: Vec<Vec<f32>> = serde_json::from_value(weights["mask"]["weights"].clone()).unwrap();
+    let b: Vec<f32> = serde_json::from_value(weights["mask"]["bias"].clone()).unwrap();
+    let labels = ["Left", "Straight", "Right", "Blocked"];
+    let mut differs = 0;
+    for (id, (label, why)) in &fused {
+        let (net_label, p) = &net[id];
+        let (geom_label, f) = &geom[id];
+        assert!(
+            why.starts_with(&format!("network {p} ({net_label}), geometry {geom_label}")),
+            "{id}: {why} vs {p}"
+        );
+        assert!(why.ends_with(f.as_str()), "{id}: {why} vs {f}");
+        // The features of src/classify/fusion.rs, from the printed (rounded) values.
+        let mut x: Vec<f32> = nums(p).iter().map(|v| v.max(1e-4).ln()).collect();
+        x.extend(nums(f));
+        x.extend(labels.map(|l| if l == geom_label { 1.0 } else { 0.0 }));
+        let z: Vec<f32> = (0..4)
+            .map(|c| b[c] + w[c].iter().zip(&x).map(|(a, v)| a * v).sum::<f32>())
+            .collect();
+        let (best, second) = {
+            let mut s = z.clone();
+            s.sort_by(|a, b| b.total_cmp(a));
+            (s[0], s[1])
+        };
+        let want = labels[z.iter().position(|&v| v == best).unwrap()];
+        // Rounding to 3 decimals moves the scores a little; skip near-ties.
+        if best - second > 0.1 {
+            assert_eq!(label, want, "{id}: scores {z:?}");
+        }
+        differs += usize::from(label != net_label);
+    }
+    assert!(
+        differs < fused.len(),
+        "fusion overrode the network everywhere"
+    );
+    // Weights that are not there, or not weights, are named.
+    let err = failing(&[
+        "eval",
+        "--data",
+        sim,
+        "--pipeline",
+        "mask-fused",
+        "--fusion",
+        "/nonexistent/fusion.json",
+    ]);
+    assert!(err.contains("/nonexistent/fusion.json"), "{err}");
+    let dir = tempfile::tempdir().unwrap();
+    let bad = dir.path().join("bad.json");
+    std::fs::write(
+        &bad,
+        "{\"mask\": {\"weights\": [[1.0]], \"bias\": [0, 0, 0, 0]}}",
+    )
+    .unwrap();
+    let err = failing(&[
+        "eval",
+        "--data",
+        sim,
+        "--pipeline",
+        "mask-fused",
+        "--fusion",
+        bad.to_str().unwrap(),
+    ]);
+    assert!(
+        err.contains("bad.json") && err.contains("expected 4 rows"),
+        "{err}"
     );
 }

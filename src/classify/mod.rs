@@ -17,8 +17,9 @@
 //!
 //! [`geometry`] reads the direction off the mask with no network: the label rule on the free
 //! distances the mask shows on a known rig (`navcam eval --pipeline mask-geom`), the yardstick
-//! the network is measured against (`models/README.md`).
+//! the network is measured against (`models/README.md`); [`fusion`] combines the two.
 
+pub mod fusion;
 pub mod geometry;
 
 use crate::image::{Gray, centre_square, resample_region_gray};

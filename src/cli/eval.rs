@@ -3,7 +3,8 @@
 //! on labelled class folders. Prints accuracy, recall per class and the confusion matrix, writes
 //! the matrix as a PNG on request, and ends with one JSON line (`accuracy`, `per_class_recall`,
 //! `confusion`, `n`). Without `--pipeline`, the first sample decides: stereo pairs get the agent,
-//! floor masks (`*.floor.png` or plain black-and-white images) `mask-gt`, photographs `seg`.
+//! floor masks (`*.floor.png` or plain black-and-white images) `mask-fused`, photographs
+//! `seg-fused` (the classifier and the mask's geometry combined).
 
 use anyhow::Context;
 use navcam::config::Config;
@@ -23,11 +24,12 @@ pub struct Args {
     /// classifier, fusion and safety; a Stop counts as Blocked unless it turns). `mask-gt`: the
     /// classifier on each sample's ground-truth floor mask (*.floor.png). `seg`: the segmenter,
     /// then the classifier. `mask-geom` / `seg-geom`: no network, the label rule on the free
-    /// distances the ground-truth / segmented mask shows. The thesis's image CNNs: `disp-jet`, `disp-gray` (navcam's SGM
+    /// distances the ground-truth / segmented mask shows. `mask-fused` / `seg-fused`: the
+    /// classifier and that geometry combined (the best on masks and photographs). The thesis's image CNNs: `disp-jet`, `disp-gray` (navcam's SGM
     /// disparity of the pair as a JET / grey image), `rgb` (the left image), `branched` (both),
     /// `transfer` (pretrained EfficientNet-Lite0 layers on the left image). Left out, it is
-    /// chosen by the data: `agent` for stereo pairs, `mask-gt` for floor masks (`*.floor.png`, or
-    /// plain images that are black and white), `seg` for plain photographs.
+    /// chosen by the data: `agent` for stereo pairs, `mask-fused` for floor masks (`*.floor.png`,
+    /// or plain images that are black and white), `seg-fused` for plain photographs.
     #[arg(long, value_parser = parse_pipeline)]
     pipeline: Option<PipelineKind>,
     /// The direction classifier's model (default: the config's [models] classifier); for the
@@ -40,6 +42,9 @@ pub struct Args {
     /// The floor segmenter's model (default: the config's [models] segmenter).
     #[arg(long)]
     segmenter: Option<PathBuf>,
+    /// The fusion weights of `mask-fused` / `seg-fused`.
+    #[arg(long, default_value = navcam::classify::fusion::DEFAULT_FUSION)]
+    fusion: PathBuf,
     /// Write the confusion matrix as a PNG here.
     #[arg(long)]
     confusion_png: Option<PathBuf>,
@@ -62,7 +67,7 @@ fn choose_pipeline(samples: &[eval::Sample]) -> anyhow::Result<(PipelineKind, &'
     }
     if s.floor.is_some() {
         return Ok((
-            PipelineKind::MaskGt,
+            PipelineKind::MaskFused,
             "the samples are floor masks (*.floor.png)",
         ));
     }
@@ -71,11 +76,11 @@ fn choose_pipeline(samples: &[eval::Sample]) -> anyhow::Result<(PipelineKind, &'
             navcam::imageio::read_gray(p).with_context(|| format!("reading {}", p.display()))?;
         if s.left.is_none() && eval::dataset::is_mask(&img) {
             return Ok((
-                PipelineKind::MaskGt,
+                PipelineKind::MaskFused,
                 "the samples are black-and-white floor masks",
             ));
         }
-        return Ok((PipelineKind::Seg, "the samples are single photographs"));
+        return Ok((PipelineKind::SegFused, "the samples are single photographs"));
     }
     Ok((PipelineKind::Agent, "the default"))
 }
@@ -103,6 +108,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             .clone()
             .unwrap_or_else(|| agent.models.segmenter.clone()),
         agent,
+        fusion: args.fusion.clone(),
     };
     let mut pipeline = eval::build(pipeline_kind, &config)
         .with_context(|| format!("building pipeline {pipeline_kind}"))?;

@@ -13,6 +13,7 @@ pub mod render;
 
 pub use dataset::{Sample, read_class_folders};
 
+use crate::classify::fusion::{Fusion, FusionError, MaskSource};
 use crate::classify::geometry::{GeometryParams, MaskGeometry};
 use crate::classify::{Classifier, ClassifyError, NUM_CLASSES, Probabilities, top_label};
 use crate::image::Gray;
@@ -65,6 +66,8 @@ pub enum EvalError {
     UnknownPipeline { name: String, available: String },
     #[error(transparent)]
     Cnn(#[from] crate::cnn::CnnError),
+    #[error(transparent)]
+    Fusion(#[from] FusionError),
 }
 
 /// Something that turns a labelled sample into class probabilities (order of [`Label::ALL`]).
@@ -94,6 +97,11 @@ pub enum PipelineKind {
     MaskGeom,
     /// The floor segmenter on the left image, then the label rule on its mask's geometry.
     SegGeom,
+    /// The classifier and the geometry of the ground-truth mask, fused
+    /// ([`crate::classify::fusion`]).
+    MaskFused,
+    /// The segmenter's mask of the left image through the classifier and the geometry, fused.
+    SegFused,
     /// navcam's SGM disparity of the pair as a JET colour image -> CNN (thesis: depth maps).
     DispJet,
     /// The same disparity as a grey image -> CNN.
@@ -108,12 +116,14 @@ pub enum PipelineKind {
 
 impl PipelineKind {
     /// Every pipeline, in the order `--help` lists them.
-    pub const ALL: [PipelineKind; 10] = [
+    pub const ALL: [PipelineKind; 12] = [
         PipelineKind::Agent,
         PipelineKind::MaskGt,
         PipelineKind::Seg,
         PipelineKind::MaskGeom,
         PipelineKind::SegGeom,
+        PipelineKind::MaskFused,
+        PipelineKind::SegFused,
         PipelineKind::DispJet,
         PipelineKind::DispGray,
         PipelineKind::Rgb,
@@ -128,6 +138,8 @@ impl PipelineKind {
             PipelineKind::Seg => "seg",
             PipelineKind::MaskGeom => "mask-geom",
             PipelineKind::SegGeom => "seg-geom",
+            PipelineKind::MaskFused => "mask-fused",
+            PipelineKind::SegFused => "seg-fused",
             PipelineKind::DispJet => "disp-jet",
             PipelineKind::DispGray => "disp-gray",
             PipelineKind::Rgb => "rgb",
@@ -144,7 +156,9 @@ impl PipelineKind {
             | PipelineKind::MaskGt
             | PipelineKind::Seg
             | PipelineKind::MaskGeom
-            | PipelineKind::SegGeom => None,
+            | PipelineKind::SegGeom
+            | PipelineKind::MaskFused
+            | PipelineKind::SegFused => None,
             PipelineKind::DispJet => Some(InputKind::DispJet),
             PipelineKind::DispGray => Some(InputKind::DispGray),
             PipelineKind::Rgb | PipelineKind::Transfer => Some(InputKind::Rgb),
@@ -176,6 +190,12 @@ impl PipelineKind {
             }
             PipelineKind::SegGeom => {
                 "the floor segmenter on the left image, then the label rule on its mask's geometry"
+            }
+            PipelineKind::MaskFused => {
+                "the classifier and the geometry of the ground-truth floor mask (*.floor.png), fused"
+            }
+            PipelineKind::SegFused => {
+                "the floor segmenter on the left image, then the classifier and the geometry of its mask, fused"
             }
             PipelineKind::DispJet => {
                 "a CNN on navcam's SGM disparity of the pair (*.left.png + *.right.png) as a JET image"
@@ -229,6 +249,8 @@ pub struct PipelineConfig {
     /// The image CNN's model for the CNN pipelines (default
     /// [`PipelineKind::default_cnn_model`]).
     pub cnn_model: Option<PathBuf>,
+    /// The fusion weights of `mask-fused` / `seg-fused`.
+    pub fusion: PathBuf,
 }
 
 impl Default for PipelineConfig {
@@ -238,6 +260,7 @@ impl Default for PipelineConfig {
             agent: crate::config::Config::default(),
             segmenter_model: PathBuf::from(crate::segment::DEFAULT_MODEL),
             cnn_model: None,
+            fusion: PathBuf::from(crate::classify::fusion::DEFAULT_FUSION),
         }
     }
 }
@@ -264,6 +287,11 @@ pub fn build(kind: PipelineKind, config: &PipelineConfig) -> Result<Box<dyn Pipe
         PipelineKind::SegGeom => {
             Box::new(Geom::new(Some(Segmenter::load(&config.segmenter_model)?)))
         }
+        PipelineKind::MaskFused => Box::new(Fused::new(None, config)?),
+        PipelineKind::SegFused => Box::new(Fused::new(
+            Some(Segmenter::load(&config.segmenter_model)?),
+            config,
+        )?),
         PipelineKind::DispJet
         | PipelineKind::DispGray
         | PipelineKind::Rgb
@@ -453,6 +481,74 @@ impl Pipeline for Geom {
     fn explain(&self) -> Option<String> {
         let f: Vec<String> = self.free.iter().map(|v| format!("{v:.2}")).collect();
         Some(format!("f(-30..30 deg) = [{}] m", f.join(", ")))
+    }
+}
+
+/// `mask-fused` (the ground-truth mask) and `seg-fused` (the segmenter's mask of the left
+/// image): the classifier's probabilities and the mask's geometry ([`MaskGeometry`]) through the
+/// fusion weights fitted for that mask source ([`Fusion`]).
+pub struct Fused {
+    segmenter: Option<Segmenter>,
+    classifier: Classifier,
+    geometry: MaskGeometry,
+    fusion: Fusion,
+    mask: Gray,
+    /// The last sample's network probabilities, free distances and geometry label.
+    last: (Probabilities, FreeSpace, Label),
+}
+
+impl Fused {
+    /// `mask-fused` without a segmenter, `seg-fused` with one; the classifier and the fusion
+    /// weights come from `config`.
+    pub fn new(segmenter: Option<Segmenter>, config: &PipelineConfig) -> Result<Fused, EvalError> {
+        let source = match segmenter {
+            Some(_) => MaskSource::Segmenter,
+            None => MaskSource::GroundTruth,
+        };
+        Ok(Fused {
+            segmenter,
+            classifier: Classifier::load(&config.classifier_model)?,
+            geometry: MaskGeometry::new(&crate::rig::Rig::default(), GeometryParams::default()),
+            fusion: Fusion::load(&crate::nn::locate(&config.fusion), source)?,
+            mask: Gray::default(),
+            last: ([0.0; NUM_CLASSES], [0.0; 7], Label::Blocked),
+        })
+    }
+}
+
+impl Pipeline for Fused {
+    fn name(&self) -> &'static str {
+        match self.segmenter {
+            Some(_) => PipelineKind::SegFused.name(),
+            None => PipelineKind::MaskFused.name(),
+        }
+    }
+
+    fn predict(&mut self, sample: &Sample) -> Result<Probabilities, EvalError> {
+        let name = self.name();
+        match &mut self.segmenter {
+            Some(seg) => {
+                let path = sample
+                    .left_image()
+                    .ok_or_else(|| EvalError::missing(sample, "left image (*.left.png)", name))?;
+                seg.segment(&read_rgb(path)?, &mut self.mask)?;
+            }
+            None => self.mask = read_mask(sample, name)?,
+        }
+        let p = self.classifier.classify(&self.mask)?;
+        let (label, free) = self.geometry.classify(&self.mask);
+        self.last = (p, free, label);
+        Ok(self.fusion.fuse(&p, &free, label))
+    }
+
+    fn explain(&self) -> Option<String> {
+        let (p, f, label) = &self.last;
+        let f: Vec<String> = f.iter().map(|v| format!("{v:.2}")).collect();
+        Some(format!(
+            "network {p:.3?} ({}), geometry {label}, f(-30..30 deg) = [{}] m",
+            top_label(p),
+            f.join(", ")
+        ))
     }
 }
 
