@@ -72,6 +72,97 @@ fn classify_prints_label_and_probabilities_per_image() {
 }
 
 #[test]
+fn classify_fused_gives_the_fused_label_with_the_network_and_the_geometry() {
+    // The committed classifier and fusion weights on the held-out simulator masks: each line
+    // must agree with `eval --pipeline mask-fused` on the same mask, and name the network's and
+    // the geometry's own labels.
+    let sim = data("classify/sim");
+    let masks: Vec<String> = ["Left", "Straight", "Right", "Blocked"]
+        .iter()
+        .flat_map(|l| std::fs::read_dir(sim.join(l)).unwrap().flatten())
+        .map(|e| e.path().display().to_string())
+        .collect();
+    let mut args = vec!["classify", "--fused"];
+    args.extend(masks.iter().map(String::as_str));
+    let out = navcam(&args);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8(out.stdout).unwrap();
+    let eval = navcam(&[
+        "eval",
+        "--data",
+        sim.to_str().unwrap(),
+        "--pipeline",
+        "mask-fused",
+        "--verbose",
+    ]);
+    let eval = String::from_utf8(eval.stdout).unwrap();
+    assert_eq!(text.lines().count(), masks.len());
+    for line in text.lines() {
+        let cols: Vec<&str> = line.split('\t').collect();
+        assert_eq!(cols.len(), 4, "{line}");
+        let path = std::path::Path::new(cols[0]);
+        let id = format!(
+            "{}/{}",
+            path.parent()
+                .unwrap()
+                .file_name()
+                .unwrap()
+                .to_str()
+                .unwrap(),
+            path.file_name()
+                .unwrap()
+                .to_str()
+                .unwrap()
+                .trim_end_matches(".floor.png")
+        );
+        let row = eval
+            .lines()
+            .find(|l| l.starts_with(&format!("{id}\t")))
+            .unwrap();
+        let want: Vec<&str> = row.split('\t').collect();
+        assert_eq!(cols[1], want[1], "{line} vs {row}");
+        let geometry = want[2]
+            .split("geometry ")
+            .nth(1)
+            .unwrap()
+            .split(',')
+            .next()
+            .unwrap();
+        let network = want[2]
+            .split('(')
+            .nth(1)
+            .unwrap()
+            .split(')')
+            .next()
+            .unwrap();
+        assert_eq!(
+            cols[3],
+            format!("network={network} geometry={geometry}"),
+            "{row}"
+        );
+    }
+    let json = navcam(&["classify", "--fused", "--json", &masks[0]]);
+    let v: serde_json::Value = serde_json::from_slice(&json.stdout).unwrap();
+    assert_eq!(v["geometry"]["free_m"].as_array().unwrap().len(), 7);
+    assert!(v["network"]["probabilities"]["Left"].is_number());
+    let err = failing(&[
+        "classify",
+        "--fused",
+        "--fusion",
+        "/nonexistent/w.json",
+        &masks[0],
+    ]);
+    assert!(
+        err.contains("cannot read fusion weights /nonexistent/w.json"),
+        "{err}"
+    );
+}
+
+#[test]
 fn classify_reports_a_missing_model_or_image() {
     let a = data("classify/preprocess/standin_320x240.png");
     let out = navcam(&[

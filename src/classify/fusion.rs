@@ -49,13 +49,13 @@ impl MaskSource {
 /// Why the fusion weights could not be loaded.
 #[derive(Debug, Error)]
 pub enum FusionError {
-    #[error("fusion weights {path}: {source}")]
+    #[error("cannot read fusion weights {path}")]
     Io {
         path: PathBuf,
         #[source]
         source: std::io::Error,
     },
-    #[error("fusion weights {path}: not valid JSON of the expected form: {source}")]
+    #[error("fusion weights {path}: not valid JSON of the expected form")]
     Parse {
         path: PathBuf,
         #[source]

@@ -1,7 +1,12 @@
-//! `navcam classify IMAGE... [--model M]`: runs the direction classifier on floor masks and prints
-//! one line per image: the label and the four probabilities (Left, Straight, Right, Blocked).
+//! `navcam classify IMAGE... [--model M] [--fused [--fusion F]]`: runs the direction classifier on
+//! floor masks and prints one line per image: the label and the four probabilities (Left,
+//! Straight, Right, Blocked). With `--fused`, the label and probabilities are the network's
+//! combined with the mask's geometry ([`navcam::classify::fusion`], as `navcam eval --pipeline
+//! mask-fused`), and the line also gives the network's and the geometry's own labels.
 
 use anyhow::Context;
+use navcam::classify::fusion::{DEFAULT_FUSION, Fusion, MaskSource};
+use navcam::classify::geometry::{GeometryParams, MaskGeometry};
 use navcam::classify::{Classifier, DEFAULT_MODEL, top_label};
 use navcam::imageio::read_gray;
 use navcam::nav::Label;
@@ -20,33 +25,70 @@ pub struct Args {
     /// Print one JSON object per image instead of text.
     #[arg(long)]
     json: bool,
+    /// Combine the network with the mask's geometry (the fused label of `eval --pipeline
+    /// mask-fused`).
+    #[arg(long)]
+    fused: bool,
+    /// The fusion weights for `--fused`.
+    #[arg(long, default_value = DEFAULT_FUSION)]
+    fusion: PathBuf,
+}
+
+fn named(p: &[f32; 4]) -> serde_json::Map<String, serde_json::Value> {
+    Label::ALL
+        .iter()
+        .zip(p)
+        .map(|(l, v)| (l.name().to_owned(), serde_json::json!(v)))
+        .collect()
 }
 
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let mut classifier = Classifier::load(&args.model).context("loading the classifier")?;
+    let mut fusion = if args.fused {
+        let fusion = Fusion::load(&navcam::nn::locate(&args.fusion), MaskSource::GroundTruth)
+            .context("loading the fusion weights")?;
+        let geometry = MaskGeometry::new(&navcam::rig::Rig::default(), GeometryParams::default());
+        Some((fusion, geometry))
+    } else {
+        None
+    };
     for path in &args.images {
         let mask = read_gray(path)?;
-        let p = classifier
+        let net = classifier
             .classify(&mask)
             .with_context(|| format!("classifying {}", path.display()))?;
+        let (p, parts) = match fusion.as_mut() {
+            Some((fusion, geometry)) => {
+                let (geom, free) = geometry.classify(&mask);
+                (fusion.fuse(&net, &free, geom), Some((geom, free)))
+            }
+            None => (net, None),
+        };
         let label = top_label(&p);
         if args.json {
-            let probs: serde_json::Map<String, serde_json::Value> = Label::ALL
-                .iter()
-                .zip(p)
-                .map(|(l, v)| (l.name().to_owned(), serde_json::json!(v)))
-                .collect();
-            println!(
-                "{}",
-                serde_json::json!({"image": path, "label": label.name(), "probabilities": probs})
-            );
+            let mut v = serde_json::json!({"image": path, "label": label.name(), "probabilities": named(&p)});
+            if let Some((geom, free)) = parts {
+                v["network"] = serde_json::json!({"label": top_label(&net).name(), "probabilities": named(&net)});
+                v["geometry"] = serde_json::json!({"label": geom.name(), "free_m": free});
+            }
+            println!("{v}");
         } else {
             let probs: Vec<String> = Label::ALL
                 .iter()
                 .zip(p)
                 .map(|(l, v)| format!("{}={v:.4}", l.name()))
                 .collect();
-            println!("{}\t{}\t{}", path.display(), label, probs.join(" "));
+            match parts {
+                Some((geom, _)) => println!(
+                    "{}\t{}\t{}\tnetwork={} geometry={}",
+                    path.display(),
+                    label,
+                    probs.join(" "),
+                    top_label(&net),
+                    geom
+                ),
+                None => println!("{}\t{}\t{}", path.display(), label, probs.join(" ")),
+            }
         }
     }
     Ok(ExitCode::SUCCESS)
