@@ -482,15 +482,18 @@ fn eval_mask_fused_combines_the_classifier_with_the_masks_geometry() {
         "fusion overrode the network everywhere"
     );
     // Weights that are not there, or not weights, are named.
-    let err = failing(&[
-        "eval",
-        "--data",
-        sim,
-        "--pipeline",
-        "mask-fused",
-        "--fusion",
-        "/nonexistent/fusion.json",
-    ]);
+    let with_weights = |w: &str| {
+        failing(&[
+            "eval",
+            "--data",
+            sim,
+            "--pipeline",
+            "mask-fused",
+            "--fusion",
+            w,
+        ])
+    };
+    let err = with_weights("/nonexistent/fusion.json");
     assert!(err.contains("/nonexistent/fusion.json"), "{err}");
     let dir = tempfile::tempdir().unwrap();
     let bad = dir.path().join("bad.json");
@@ -499,15 +502,7 @@ fn eval_mask_fused_combines_the_classifier_with_the_masks_geometry() {
         "{\"mask\": {\"weights\": [[1.0]], \"bias\": [0, 0, 0, 0]}}",
     )
     .unwrap();
-    let err = failing(&[
-        "eval",
-        "--data",
-        sim,
-        "--pipeline",
-        "mask-fused",
-        "--fusion",
-        bad.to_str().unwrap(),
-    ]);
+    let err = with_weights(bad.to_str().unwrap());
     assert!(
         err.contains("bad.json") && err.contains("expected 4 rows"),
         "{err}"

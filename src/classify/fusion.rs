@@ -93,13 +93,17 @@ impl Fusion {
             path: path.to_owned(),
             source: e,
         })?;
-        Fusion::from_json(&text, source).map_err(|e| e.at(path))
+        Fusion::parse(&text, source, path)
     }
 
-    /// Parses the weights from JSON text (errors name the path `<text>` until [`Fusion::load`]
-    /// puts in the file's).
+    /// Parses the weights from JSON text (errors name the path `<text>`).
     pub fn from_json(text: &str, source: MaskSource) -> Result<Fusion, FusionError> {
-        let path = PathBuf::from("<text>");
+        Fusion::parse(text, source, Path::new("<text>"))
+    }
+
+    /// Parses the weights from JSON text read from `path` (which errors name).
+    fn parse(text: &str, source: MaskSource, path: &Path) -> Result<Fusion, FusionError> {
+        let path = path.to_owned();
         let key = source.key();
         let mut all: serde_json::Map<String, serde_json::Value> = serde_json::from_str(text)
             .map_err(|e| FusionError::Parse {
@@ -182,18 +186,6 @@ impl Fusion {
             *o /= sum;
         }
         out
-    }
-}
-
-impl FusionError {
-    fn at(self, file: &Path) -> FusionError {
-        let path = file.to_owned();
-        match self {
-            FusionError::Io { source, .. } => FusionError::Io { path, source },
-            FusionError::Parse { source, .. } => FusionError::Parse { path, source },
-            FusionError::MissingEntry { key, .. } => FusionError::MissingEntry { path, key },
-            FusionError::Shape { key, what, .. } => FusionError::Shape { path, key, what },
-        }
     }
 }
 

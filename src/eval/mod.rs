@@ -445,7 +445,7 @@ impl Geom {
     pub fn new(segmenter: Option<Segmenter>) -> Geom {
         Geom {
             segmenter,
-            geometry: MaskGeometry::new(&crate::rig::Rig::default(), GeometryParams::default()),
+            geometry: product_geometry(),
             mask: Gray::default(),
             free: [0.0; 7],
         }
@@ -462,15 +462,7 @@ impl Pipeline for Geom {
 
     fn predict(&mut self, sample: &Sample) -> Result<Probabilities, EvalError> {
         let name = self.name();
-        match &mut self.segmenter {
-            Some(seg) => {
-                let path = sample
-                    .left_image()
-                    .ok_or_else(|| EvalError::missing(sample, "left image (*.left.png)", name))?;
-                seg.segment(&read_rgb(path)?, &mut self.mask)?;
-            }
-            None => self.mask = read_mask(sample, name)?,
-        }
+        sample_mask(self.segmenter.as_mut(), sample, name, &mut self.mask)?;
         let (label, free) = self.geometry.classify(&self.mask);
         self.free = free;
         let mut p = [0.0; NUM_CLASSES];
@@ -479,8 +471,7 @@ impl Pipeline for Geom {
     }
 
     fn explain(&self) -> Option<String> {
-        let f: Vec<String> = self.free.iter().map(|v| format!("{v:.2}")).collect();
-        Some(format!("f(-30..30 deg) = [{}] m", f.join(", ")))
+        Some(free_text(&self.free))
     }
 }
 
@@ -508,7 +499,7 @@ impl Fused {
         Ok(Fused {
             segmenter,
             classifier: Classifier::load(&config.classifier_model)?,
-            geometry: MaskGeometry::new(&crate::rig::Rig::default(), GeometryParams::default()),
+            geometry: product_geometry(),
             fusion: Fusion::load(&crate::nn::locate(&config.fusion), source)?,
             mask: Gray::default(),
             last: ([0.0; NUM_CLASSES], [0.0; 7], Label::Blocked),
@@ -526,15 +517,7 @@ impl Pipeline for Fused {
 
     fn predict(&mut self, sample: &Sample) -> Result<Probabilities, EvalError> {
         let name = self.name();
-        match &mut self.segmenter {
-            Some(seg) => {
-                let path = sample
-                    .left_image()
-                    .ok_or_else(|| EvalError::missing(sample, "left image (*.left.png)", name))?;
-                seg.segment(&read_rgb(path)?, &mut self.mask)?;
-            }
-            None => self.mask = read_mask(sample, name)?,
-        }
+        sample_mask(self.segmenter.as_mut(), sample, name, &mut self.mask)?;
         let p = self.classifier.classify(&self.mask)?;
         let (label, free) = self.geometry.classify(&self.mask);
         self.last = (p, free, label);
@@ -543,13 +526,43 @@ impl Pipeline for Fused {
 
     fn explain(&self) -> Option<String> {
         let (p, f, label) = &self.last;
-        let f: Vec<String> = f.iter().map(|v| format!("{v:.2}")).collect();
         Some(format!(
-            "network {p:.3?} ({}), geometry {label}, f(-30..30 deg) = [{}] m",
+            "network {p:.3?} ({}), geometry {label}, {}",
             top_label(p),
-            f.join(", ")
+            free_text(f)
         ))
     }
+}
+
+/// The mask geometry of the product's rig, as the geometry pipelines read masks.
+fn product_geometry() -> MaskGeometry {
+    MaskGeometry::new(&crate::rig::Rig::default(), GeometryParams::default())
+}
+
+/// Free distances as `--verbose` prints them: `f(-30..30 deg) = [a, b, ...] m`.
+fn free_text(free: &FreeSpace) -> String {
+    let f: Vec<String> = free.iter().map(|v| format!("{v:.2}")).collect();
+    format!("f(-30..30 deg) = [{}] m", f.join(", "))
+}
+
+/// The floor mask `pipeline` reads for `sample` into `mask`: with a segmenter, its mask of the
+/// left image; without, the ground-truth mask.
+fn sample_mask(
+    segmenter: Option<&mut Segmenter>,
+    sample: &Sample,
+    pipeline: &'static str,
+    mask: &mut Gray,
+) -> Result<(), EvalError> {
+    match segmenter {
+        Some(seg) => {
+            let path = sample
+                .left_image()
+                .ok_or_else(|| EvalError::missing(sample, "left image (*.left.png)", pipeline))?;
+            seg.segment(&read_rgb(path)?, mask)?;
+        }
+        None => *mask = read_mask(sample, pipeline)?,
+    }
+    Ok(())
 }
 
 /// `sample`'s ground-truth floor mask (`*.floor.png`, or a plain image that is a mask), for
