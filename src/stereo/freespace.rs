@@ -53,7 +53,12 @@
 //! anywhere in the blind zone: the seen-obstacle distance ([`FreeSpaceEstimator::seen_obstacles`])
 //! is then clamped to the blind-zone edge, and the free distance (which must be known free) is 0.
 //! On fresh simulator worlds this cut the nearest obstacle's overestimates (> 0.2 m, obstacle
-//! within 1.5 m) from 14 of 55 frames to 4 (`cargo bench --bench stereo_sim`). Headings
+//! within 1.5 m) from 14 of 55 frames to 4 (`cargo bench --bench stereo_sim`). Neighbouring
+//! corridors (10 deg apart, 0.6 m wide) overlap throughout the blind zone, so such an obstacle
+//! also zeroes its corridor's neighbours' known-free distances (stop 25: a box 0.3 m ahead whose
+//! visible corner ran off the bottom in the -10 deg corridor had left the path "known free" to
+//! 0.78 m, the one overestimate in 24 fresh worlds, seeds 3000..3024; none in 120 other worlds,
+//! before or after, and `navcam sim drive` on seeds 1000 and 7000 unchanged). Headings
 //! of +-30 deg lie half outside the view: only their visible half is checked.
 //!
 //! The best estimate of f(theta) ([`FreeSpaceEstimator::seen_estimate`], what
@@ -463,7 +468,11 @@ impl FreeSpaceEstimator {
             }
             // What is known free, though, ends at the robot: the hidden part of such an
             // obstacle may reach anywhere into the blind zone.
-            if off_bottom {
+            // So may the hidden part of one that runs off the bottom in a neighbouring
+            // corridor: 10 deg apart, neighbours overlap across the whole blind zone.
+            let neighbour_off_bottom = (i > 0 && self.bottom[i - 1] >= p.min_points)
+                || (i + 1 < 7 && self.bottom[i + 1] >= p.min_points);
+            if off_bottom || neighbour_off_bottom {
                 stop = 0.0;
             }
             // Obstacle points summed over `owin` bins from b: where that is enough, the stop is
@@ -715,6 +724,26 @@ mod tests {
         // reach the robot (a wall slanting towards it does): nothing ahead is known free.
         assert_eq!(nearest, Some(0.0));
         assert_eq!(free[3], 0.0);
+    }
+
+    #[test]
+    fn an_obstacle_running_off_the_bottom_beside_the_path_leaves_the_path_unknown() {
+        let rig = Rig::default();
+        let mut fs = FreeSpaceEstimator::new(&rig, FreeSpaceParams::default());
+        // 0.7 m ahead, to the right of the straight corridor (|y| <= 0.3), 0.8 m tall: seen
+        // from the view's bottom edge up, in the -10 deg corridor only.
+        let disp = scene(&rig, &[(0.7, -0.6, -0.33, 0.8)]);
+        let (free, nearest) = fs.compute(&disp, &FloorFit::nominal(&rig));
+        let (clear, _) = fs.seen_obstacles();
+        assert!(clear[2] < 0.75 && clear[3] == 2.0, "{clear:?}");
+        // Below the view it may reach anywhere near the robot, the straight corridor's blind
+        // zone too (the corridors overlap there): neither is known free ...
+        assert_eq!(free[2], 0.0, "{free:?}");
+        assert_eq!(free[3], 0.0, "{free:?}");
+        assert_eq!(nearest, Some(0.0));
+        // ... but the far side is.
+        assert_eq!(free[5], 2.0, "{free:?}");
+        assert_eq!(free[6], 2.0, "{free:?}");
     }
 
     #[test]
