@@ -508,3 +508,117 @@ fn eval_mask_fused_combines_the_classifier_with_the_masks_geometry() {
         "{err}"
     );
 }
+
+#[test]
+fn classify_reads_square_masks_as_crops_or_squashed_frames_by_layout() {
+    // The 12 held-out simulator masks (320x240) made 101x101 squares two ways, as users make
+    // them: the centred 240x240 crop and the whole frame squashed, both box-filtered and
+    // thresholded. Read with the right --layout, the network's probabilities and the geometry's
+    // free distances come much nearer the whole frame's than when the square is taken for a
+    // whole frame (`--layout frame`, what navcam did before layouts).
+    use navcam::image::{Gray, centre_square, resample_region_gray};
+    let dir = tempfile::tempdir().unwrap();
+    let mut full = Vec::new();
+    let (mut crops, mut squashes) = (Vec::new(), Vec::new());
+    for class in ["Left", "Straight", "Right", "Blocked"] {
+        let class_dir = data("classify/sim").join(class);
+        let mut names: Vec<_> = std::fs::read_dir(&class_dir)
+            .unwrap()
+            .flatten()
+            .map(|e| e.path())
+            .filter(|p| p.to_string_lossy().ends_with(".floor.png"))
+            .collect();
+        names.sort();
+        for p in names {
+            let m = navcam::imageio::read_gray(&p).unwrap();
+            let (w, h) = m.size();
+            let (x0, y0, side) = centre_square(w, h);
+            let stem = p
+                .file_name()
+                .unwrap()
+                .to_string_lossy()
+                .replace(".floor.png", "");
+            for (region, kind, out) in [
+                ((x0, y0, side, side), "crop", &mut crops),
+                ((0, 0, w, h), "squash", &mut squashes),
+            ] {
+                let mut sq = Gray::new(101, 101);
+                resample_region_gray(&m, region, &mut sq);
+                sq.data_mut()
+                    .iter_mut()
+                    .for_each(|v| *v = if *v > 127 { 255 } else { 0 });
+                let path = dir.path().join(format!("{stem}-{kind}.png"));
+                navcam::imageio::write_gray(&path, &sq).unwrap();
+                out.push(path.display().to_string());
+            }
+            full.push(p.display().to_string());
+        }
+    }
+    assert_eq!(full.len(), 12);
+    let run = |images: &[String], layout: &str| -> Vec<serde_json::Value> {
+        let mut args = vec!["classify", "--fused", "--json", "--layout", layout];
+        args.extend(images.iter().map(|s| s.as_str()));
+        let out = navcam(&args);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        String::from_utf8(out.stdout)
+            .unwrap()
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect()
+    };
+    let probs = |v: &serde_json::Value| -> Vec<f64> {
+        ["Left", "Straight", "Right", "Blocked"]
+            .iter()
+            .map(|k| v["network"]["probabilities"][k].as_f64().unwrap())
+            .collect()
+    };
+    let free = |v: &serde_json::Value| -> Vec<f64> {
+        serde_json::from_value(v["geometry"]["free_m"].clone()).unwrap()
+    };
+    // Mean L1 distance of the network's probabilities and of the free distances from the
+    // whole frame's, and how many fused labels agree with the whole frame's.
+    let reference = run(&full, "auto");
+    let compare = |rows: &[serde_json::Value]| -> (f64, f64, usize) {
+        let (mut dp, mut df, mut same) = (0.0, 0.0, 0);
+        for (a, b) in rows.iter().zip(&reference) {
+            dp += probs(a)
+                .iter()
+                .zip(probs(b))
+                .map(|(x, y)| (x - y).abs())
+                .sum::<f64>();
+            df += free(a)
+                .iter()
+                .zip(free(b))
+                .map(|(x, y)| (x - y).abs())
+                .sum::<f64>();
+            same += usize::from(a["label"] == b["label"]);
+        }
+        (dp / 12.0, df / 12.0, same)
+    };
+    assert!(reference.iter().all(|v| v["layout"] == "frame"));
+    let crop_auto = run(&crops, "auto");
+    assert!(crop_auto.iter().all(|v| v["layout"] == "crop"));
+    let squash = run(&squashes, "squash");
+    assert!(squash.iter().all(|v| v["layout"] == "squash"));
+    let (crop_right, crop_wrong) = (compare(&crop_auto), compare(&run(&crops, "frame")));
+    let (squash_right, squash_wrong) = (compare(&squash), compare(&run(&squashes, "frame")));
+    eprintln!("crop: {crop_right:?} vs as a frame {crop_wrong:?}");
+    eprintln!("squash: {squash_right:?} vs as a frame {squash_wrong:?}");
+    assert!(
+        crop_right.0 < 0.5 * crop_wrong.0,
+        "{crop_right:?} {crop_wrong:?}"
+    );
+    assert!(crop_right.1 < crop_wrong.1, "{crop_right:?} {crop_wrong:?}");
+    assert!(
+        squash_right.0 < 0.5 * squash_wrong.0,
+        "{squash_right:?} {squash_wrong:?}"
+    );
+    assert!(
+        crop_right.2 >= 10 && squash_right.2 >= 10,
+        "{crop_right:?} {squash_right:?}"
+    );
+}

@@ -18,9 +18,12 @@
 //! [`geometry`] reads the direction off the mask with no network: the label rule on the free
 //! distances the mask shows on a known rig (`navcam eval --pipeline mask-geom`), the yardstick
 //! the network is measured against (`models/README.md`); [`fusion`] combines the two.
+//! [`layout`] redraws masks of another shape (a square crop, a squashed frame) as the rig's
+//! whole frame, which all three read.
 
 pub mod fusion;
 pub mod geometry;
+pub mod layout;
 
 use crate::image::{Gray, centre_square, resample_region_gray};
 use crate::nav::Label;

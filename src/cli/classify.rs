@@ -7,13 +7,15 @@
 use anyhow::Context;
 use navcam::classify::fusion::{DEFAULT_FUSION, Fusion, MaskSource};
 use navcam::classify::geometry::{GeometryParams, MaskGeometry};
+use navcam::classify::layout::{FrameFitter, MaskLayout};
 use navcam::classify::{Classifier, DEFAULT_MODEL, top_label};
 use navcam::imageio::read_gray;
 use navcam::nav::Label;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-/// Classify floor masks (255 floor, 0 other; any size: the centred square is used).
+/// Classify floor masks (255 floor, 0 other; any size: a mask of the rig's 4:3 aspect is its
+/// whole frame, any other is read as `--layout` says).
 #[derive(clap::Args)]
 pub struct Args {
     /// Floor mask images (PNG or JPEG).
@@ -32,6 +34,10 @@ pub struct Args {
     /// The fusion weights for `--fused`.
     #[arg(long, default_value = DEFAULT_FUSION)]
     fusion: PathBuf,
+    /// How the masks lie on the rig's 4:3 frame: auto (the frame's aspect: the whole frame;
+    /// any other: a centred crop), frame, crop or squash (see `navcam eval --help`).
+    #[arg(long, default_value = "auto", value_parser = super::eval::parse_layout)]
+    layout: MaskLayout,
 }
 
 fn named(p: &[f32; 4]) -> serde_json::Map<String, serde_json::Value> {
@@ -52,21 +58,24 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     } else {
         None
     };
+    let rig = navcam::rig::Rig::default();
+    let mut fitter = FrameFitter::new(args.layout, rig.width as usize, rig.height as usize);
     for path in &args.images {
-        let mask = read_gray(path)?;
+        let raw = read_gray(path)?;
+        let (mask, layout) = fitter.fit(&raw);
         let net = classifier
-            .classify(&mask)
+            .classify(mask)
             .with_context(|| format!("classifying {}", path.display()))?;
         let (p, parts) = match fusion.as_mut() {
             Some((fusion, geometry)) => {
-                let (geom, free) = geometry.classify(&mask);
+                let (geom, free) = geometry.classify(mask);
                 (fusion.fuse(&net, &free, geom), Some((geom, free)))
             }
             None => (net, None),
         };
         let label = top_label(&p);
         if args.json {
-            let mut v = serde_json::json!({"image": path, "label": label.name(), "probabilities": named(&p)});
+            let mut v = serde_json::json!({"image": path, "label": label.name(), "probabilities": named(&p), "layout": layout.name()});
             if let Some((geom, free)) = parts {
                 v["network"] = serde_json::json!({"label": top_label(&net).name(), "probabilities": named(&net)});
                 v["geometry"] = serde_json::json!({"label": geom.name(), "free_m": free});

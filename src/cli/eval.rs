@@ -7,6 +7,7 @@
 //! `seg-fused` (the classifier and the mask's geometry combined).
 
 use anyhow::Context;
+use navcam::classify::layout::MaskLayout;
 use navcam::config::Config;
 use navcam::eval::{self, PipelineConfig, PipelineKind, Summary};
 use navcam::nav::Label;
@@ -45,12 +46,26 @@ pub struct Args {
     /// The fusion weights of `mask-fused` / `seg-fused`.
     #[arg(long, default_value = navcam::classify::fusion::DEFAULT_FUSION)]
     fusion: PathBuf,
+    /// How the floor masks (and photographs) lie on the rig's 4:3 frame: `auto` (a mask of the
+    /// frame's aspect is the whole frame, any other a centred crop of it), `frame`, `crop` (a
+    /// centred crop with square pixels, such as the thesis's 101x101 squares: the frame is rebuilt
+    /// around it, its edges carried out) or `squash` (the whole frame resized to another aspect:
+    /// stretched back). For the mask and segmenter pipelines.
+    #[arg(long, default_value = "auto", value_parser = parse_layout)]
+    layout: MaskLayout,
     /// Write the confusion matrix as a PNG here.
     #[arg(long)]
     confusion_png: Option<PathBuf>,
     /// Print every sample's prediction.
     #[arg(long)]
     verbose: bool,
+}
+
+pub(crate) fn parse_layout(s: &str) -> Result<MaskLayout, String> {
+    MaskLayout::from_name(s).ok_or_else(|| {
+        let names: Vec<&str> = MaskLayout::ALL.iter().map(|l| l.name()).collect();
+        format!("unknown layout {s:?}; expected one of {}", names.join(", "))
+    })
 }
 
 fn parse_pipeline(s: &str) -> Result<PipelineKind, String> {
@@ -109,15 +124,21 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             .unwrap_or_else(|| agent.models.segmenter.clone()),
         agent,
         fusion: args.fusion.clone(),
+        layout: args.layout,
     };
     let mut pipeline = eval::build(pipeline_kind, &config)
         .with_context(|| format!("building pipeline {pipeline_kind}"))?;
     eprintln!(
-        "navcam eval: {} samples from {}, pipeline {} ({}; {why})",
+        "navcam eval: {} samples from {}, pipeline {} ({}; {why}){}",
         samples.len(),
         args.data.display(),
         pipeline_kind,
-        pipeline_kind.describe()
+        pipeline_kind.describe(),
+        if pipeline_kind.reads_masks() {
+            format!(", mask layout {}", args.layout)
+        } else {
+            String::new()
+        }
     );
     let verbose = args.verbose;
     let c = eval::evaluate(pipeline.as_mut(), &samples, |s, p, predicted, why| {

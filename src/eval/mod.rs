@@ -15,6 +15,7 @@ pub use dataset::{Sample, read_class_folders};
 
 use crate::classify::fusion::{Fusion, FusionError, MaskSource};
 use crate::classify::geometry::{GeometryParams, MaskGeometry};
+use crate::classify::layout::{FrameFitter, MaskLayout};
 use crate::classify::{Classifier, ClassifyError, NUM_CLASSES, Probabilities, top_label};
 use crate::image::Gray;
 use crate::imageio::{ImageIoError, read_gray, read_rgb};
@@ -166,6 +167,12 @@ impl PipelineKind {
         }
     }
 
+    /// Whether the pipeline reads a floor mask (ground truth or the segmenter's), and so a
+    /// [`MaskLayout`].
+    pub fn reads_masks(self) -> bool {
+        !matches!(self, PipelineKind::Agent) && self.cnn_input().is_none()
+    }
+
     /// The committed model an image-CNN pipeline runs by default (`models/cnn_NAME_int8.onnx`).
     pub fn default_cnn_model(self) -> Option<PathBuf> {
         self.cnn_input().map(|_| {
@@ -251,6 +258,8 @@ pub struct PipelineConfig {
     pub cnn_model: Option<PathBuf>,
     /// The fusion weights of `mask-fused` / `seg-fused`.
     pub fusion: PathBuf,
+    /// How the masks of the mask and segmenter pipelines lie on the rig's frame.
+    pub layout: MaskLayout,
 }
 
 impl Default for PipelineConfig {
@@ -261,6 +270,7 @@ impl Default for PipelineConfig {
             segmenter_model: PathBuf::from(crate::segment::DEFAULT_MODEL),
             cnn_model: None,
             fusion: PathBuf::from(crate::classify::fusion::DEFAULT_FUSION),
+            layout: MaskLayout::Auto,
         }
     }
 }
@@ -281,12 +291,16 @@ pub fn build(kind: PipelineKind, config: &PipelineConfig) -> Result<Box<dyn Pipe
                 })?;
             Box::new(crate::agent::policy::AgentPipeline::new(perceiver, decider))
         }
-        PipelineKind::MaskGt => Box::new(MaskGt::new(&config.classifier_model)?),
-        PipelineKind::Seg => Box::new(Seg::new(&config.segmenter_model, &config.classifier_model)?),
-        PipelineKind::MaskGeom => Box::new(Geom::new(None)),
-        PipelineKind::SegGeom => {
-            Box::new(Geom::new(Some(Segmenter::load(&config.segmenter_model)?)))
+        PipelineKind::MaskGt => {
+            Box::new(MaskGt::new(&config.classifier_model)?.with_layout(config.layout))
         }
+        PipelineKind::Seg => Box::new(
+            Seg::new(&config.segmenter_model, &config.classifier_model)?.with_layout(config.layout),
+        ),
+        PipelineKind::MaskGeom => Box::new(Geom::new(None).with_layout(config.layout)),
+        PipelineKind::SegGeom => Box::new(
+            Geom::new(Some(Segmenter::load(&config.segmenter_model)?)).with_layout(config.layout),
+        ),
         PipelineKind::MaskFused => Box::new(Fused::new(None, config)?),
         PipelineKind::SegFused => Box::new(Fused::new(
             Some(Segmenter::load(&config.segmenter_model)?),
@@ -396,6 +410,7 @@ pub struct Seg {
     segmenter: Segmenter,
     classifier: Classifier,
     mask: Gray,
+    fitter: FrameFitter,
 }
 
 impl Seg {
@@ -406,10 +421,17 @@ impl Seg {
             segmenter: Segmenter::load(segmenter)?,
             classifier: Classifier::load(classifier)?,
             mask: Gray::default(),
+            fitter: product_fitter(MaskLayout::Auto),
         })
     }
 
-    /// The mask of the last sample.
+    /// Reads masks (here: the segmenter's of photographs) with `layout` ([`MaskLayout`]).
+    pub fn with_layout(mut self, layout: MaskLayout) -> Seg {
+        self.fitter = product_fitter(layout);
+        self
+    }
+
+    /// The mask of the last sample (as the segmenter gave it, before [`MaskLayout`]).
     pub fn mask(&self) -> &Gray {
         &self.mask
     }
@@ -426,7 +448,8 @@ impl Pipeline for Seg {
             .ok_or_else(|| EvalError::missing(sample, "left image (*.left.png)", "seg"))?;
         let rgb = read_rgb(path)?;
         self.segmenter.segment(&rgb, &mut self.mask)?;
-        Ok(self.classifier.classify(&self.mask)?)
+        let (mask, _) = self.fitter.fit(&self.mask);
+        Ok(self.classifier.classify(mask)?)
     }
 }
 
@@ -437,6 +460,7 @@ pub struct Geom {
     segmenter: Option<Segmenter>,
     geometry: MaskGeometry,
     mask: Gray,
+    fitter: FrameFitter,
     free: FreeSpace,
 }
 
@@ -447,8 +471,15 @@ impl Geom {
             segmenter,
             geometry: product_geometry(),
             mask: Gray::default(),
+            fitter: product_fitter(MaskLayout::Auto),
             free: [0.0; 7],
         }
+    }
+
+    /// Reads masks with `layout` ([`MaskLayout`]).
+    pub fn with_layout(mut self, layout: MaskLayout) -> Geom {
+        self.fitter = product_fitter(layout);
+        self
     }
 }
 
@@ -463,7 +494,8 @@ impl Pipeline for Geom {
     fn predict(&mut self, sample: &Sample) -> Result<Probabilities, EvalError> {
         let name = self.name();
         sample_mask(self.segmenter.as_mut(), sample, name, &mut self.mask)?;
-        let (label, free) = self.geometry.classify(&self.mask);
+        let (mask, _) = self.fitter.fit(&self.mask);
+        let (label, free) = self.geometry.classify(mask);
         self.free = free;
         let mut p = [0.0; NUM_CLASSES];
         p[label.index()] = 1.0;
@@ -484,6 +516,7 @@ pub struct Fused {
     geometry: MaskGeometry,
     fusion: Fusion,
     mask: Gray,
+    fitter: FrameFitter,
     /// The last sample's network probabilities, free distances and geometry label.
     last: (Probabilities, FreeSpace, Label),
 }
@@ -502,6 +535,7 @@ impl Fused {
             geometry: product_geometry(),
             fusion: Fusion::load(&crate::nn::locate(&config.fusion), source)?,
             mask: Gray::default(),
+            fitter: product_fitter(config.layout),
             last: ([0.0; NUM_CLASSES], [0.0; 7], Label::Blocked),
         })
     }
@@ -518,8 +552,9 @@ impl Pipeline for Fused {
     fn predict(&mut self, sample: &Sample) -> Result<Probabilities, EvalError> {
         let name = self.name();
         sample_mask(self.segmenter.as_mut(), sample, name, &mut self.mask)?;
-        let p = self.classifier.classify(&self.mask)?;
-        let (label, free) = self.geometry.classify(&self.mask);
+        let (mask, _) = self.fitter.fit(&self.mask);
+        let p = self.classifier.classify(mask)?;
+        let (label, free) = self.geometry.classify(mask);
         self.last = (p, free, label);
         Ok(self.fusion.fuse(&p, &free, label))
     }
@@ -537,6 +572,12 @@ impl Pipeline for Fused {
 /// The mask geometry of the product's rig, as the geometry pipelines read masks.
 fn product_geometry() -> MaskGeometry {
     MaskGeometry::new(&crate::rig::Rig::default(), GeometryParams::default())
+}
+
+/// A [`FrameFitter`] for `layout` on the product rig's frame.
+fn product_fitter(layout: MaskLayout) -> FrameFitter {
+    let rig = crate::rig::Rig::default();
+    FrameFitter::new(layout, rig.width as usize, rig.height as usize)
 }
 
 /// Free distances as `--verbose` prints them: `f(-30..30 deg) = [a, b, ...] m`.
@@ -588,17 +629,26 @@ fn read_mask(sample: &Sample, pipeline: &'static str) -> Result<Gray, EvalError>
 /// `mask-gt`: the classifier on the sample's ground-truth floor mask.
 pub struct MaskGt {
     classifier: Classifier,
+    fitter: FrameFitter,
 }
 
 impl MaskGt {
     pub fn new(model: &Path) -> Result<MaskGt, EvalError> {
         Ok(MaskGt {
             classifier: Classifier::load(model)?,
+            fitter: product_fitter(MaskLayout::Auto),
         })
     }
 
-    /// Classifies a mask already in memory.
+    /// Reads masks with `layout` ([`MaskLayout`]).
+    pub fn with_layout(mut self, layout: MaskLayout) -> MaskGt {
+        self.fitter = product_fitter(layout);
+        self
+    }
+
+    /// Classifies a mask already in memory (read with the pipeline's [`MaskLayout`]).
     pub fn classify(&mut self, mask: &Gray) -> Result<Probabilities, EvalError> {
+        let (mask, _) = self.fitter.fit(mask);
         Ok(self.classifier.classify(mask)?)
     }
 }

@@ -1,0 +1,287 @@
+//! Where a floor mask's pixels lie on the rig's frame, and the mask redrawn as that frame.
+//!
+//! The classifier, the mask geometry and the fusion all read a mask as the rig's **whole frame**
+//! (4:3 for the product's LifeCams, at any resolution). Masks of another shape come in two kinds,
+//! and they cannot be told apart from the pixels:
+//!
+//! - [`MaskLayout::Crop`]: a centred crop of the frame with square pixels, as a square camera or
+//!   the thesis's advice (its figure 5.8: crop, do not squash) gives. The frame is rebuilt around
+//!   it with the crop in its place and the missing sides **replicating the crop's edge** (the
+//!   floor runs on as it leaves the crop): blank sides would read as walls on both hands.
+//! - [`MaskLayout::Squash`]: the whole frame resized to another aspect, as `cv2.resize(mask,
+//!   (101, 101))` gives. It is stretched back (bilinear, OpenCV's pixel-centre convention).
+//!
+//! [`MaskLayout::Auto`] takes a mask of the frame's aspect (within [`ASPECT_TOLERANCE`]) as the
+//! frame and any other as a crop: a crop read as a squash lost more than the reverse. Measured on
+//! test-v2's ground-truth masks made 101x101 (`models/README.md`, "Square masks"): `mask-fused`
+//! 78.3 % read as they were before this module, 89.7 % rebuilt as a crop; squashed masks 83.35 %
+//! before, 90.05 % stretched back; squashed masks read as crops 85.9 %, crops read as squashed
+//! 82.65 %. (Whole frames: 91.0 %.)
+//!
+//! [`FrameFitter`] keeps its buffer between masks: after the first mask of a size it does not
+//! allocate (a mask read as the frame is passed through, not copied).
+
+use crate::image::Gray;
+
+/// Largest relative difference of aspect ratios for [`MaskLayout::Auto`] to take a mask as the
+/// whole frame (2 %: 101x76 and 135x101 are 4:3; 101x101 is not).
+pub const ASPECT_TOLERANCE: f64 = 0.02;
+
+/// How a mask's pixels map onto the rig's frame (`--layout` of `navcam eval` and `classify`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum MaskLayout {
+    /// The frame's aspect: the whole frame; any other: a crop.
+    #[default]
+    Auto,
+    /// The whole frame at any size (taken as it is, whatever its aspect).
+    Frame,
+    /// A centred crop of the frame with square pixels.
+    Crop,
+    /// The whole frame resized to another aspect.
+    Squash,
+}
+
+impl MaskLayout {
+    pub const ALL: [MaskLayout; 4] = [
+        MaskLayout::Auto,
+        MaskLayout::Frame,
+        MaskLayout::Crop,
+        MaskLayout::Squash,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            MaskLayout::Auto => "auto",
+            MaskLayout::Frame => "frame",
+            MaskLayout::Crop => "crop",
+            MaskLayout::Squash => "squash",
+        }
+    }
+
+    pub fn from_name(s: &str) -> Option<MaskLayout> {
+        MaskLayout::ALL.into_iter().find(|l| l.name() == s)
+    }
+
+    /// The layout a `width` x `height` mask is read with on a frame of `frame` (width, height):
+    /// `Auto` resolved, the others as they are.
+    pub fn resolve(self, width: usize, height: usize, frame: (usize, usize)) -> MaskLayout {
+        match self {
+            MaskLayout::Auto if same_aspect((width, height), frame) => MaskLayout::Frame,
+            MaskLayout::Auto => MaskLayout::Crop,
+            other => other,
+        }
+    }
+}
+
+impl std::fmt::Display for MaskLayout {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// Whether `a` and `b` (width, height) have the same aspect within [`ASPECT_TOLERANCE`].
+fn same_aspect(a: (usize, usize), b: (usize, usize)) -> bool {
+    let (l, r) = ((a.0 * b.1) as f64, (a.1 * b.0) as f64);
+    (l - r).abs() <= ASPECT_TOLERANCE * l.max(r)
+}
+
+/// The size of the frame a mask of `size` is part of (crop) or stretched from (squash): its
+/// height kept when it is narrower than `frame`'s aspect, its width kept when it is wider.
+fn frame_size(size: (usize, usize), frame: (usize, usize)) -> (usize, usize) {
+    let (w, h) = size;
+    if w * frame.1 <= h * frame.0 {
+        (((h * frame.0) as f64 / frame.1 as f64).round() as usize, h)
+    } else {
+        (w, ((w * frame.1) as f64 / frame.0 as f64).round() as usize)
+    }
+}
+
+/// Redraws masks as the rig's whole frame ([`MaskLayout`]), with its buffer reused.
+#[derive(Clone, Debug)]
+pub struct FrameFitter {
+    layout: MaskLayout,
+    frame: (usize, usize),
+    out: Gray,
+}
+
+impl FrameFitter {
+    /// A fitter for masks of `layout` on a frame of `frame_width` x `frame_height` (any
+    /// resolution: only the aspect matters).
+    pub fn new(layout: MaskLayout, frame_width: usize, frame_height: usize) -> FrameFitter {
+        FrameFitter {
+            layout,
+            frame: (frame_width.max(1), frame_height.max(1)),
+            out: Gray::default(),
+        }
+    }
+
+    pub fn layout(&self) -> MaskLayout {
+        self.layout
+    }
+
+    /// The frame `mask` shows (`mask` itself when it is read as the frame, else the fitter's
+    /// buffer) and the layout it was read with. An empty mask is returned as it is.
+    pub fn fit<'a>(&'a mut self, mask: &'a Gray) -> (&'a Gray, MaskLayout) {
+        let (w, h) = mask.size();
+        let layout = self.layout.resolve(w, h, self.frame);
+        if w == 0 || h == 0 || layout == MaskLayout::Frame {
+            return (mask, layout);
+        }
+        let (fw, fh) = frame_size((w, h), self.frame);
+        if (fw, fh) == (w, h) {
+            return (mask, layout);
+        }
+        self.out.reshape(fw, fh);
+        match layout {
+            MaskLayout::Crop => embed(mask, &mut self.out),
+            _ => stretch(mask, &mut self.out),
+        }
+        (&self.out, layout)
+    }
+}
+
+/// `src` centred in `dst` (at least as large in both directions), the margins replicating
+/// `src`'s nearest edge pixel.
+fn embed(src: &Gray, dst: &mut Gray) {
+    let (w, h) = src.size();
+    let (dw, dh) = dst.size();
+    let (x0, y0) = ((dw - w) / 2, (dh - h) / 2);
+    for y in 0..dh {
+        let row = src.row(y.saturating_sub(y0).min(h - 1));
+        let out = dst.row_mut(y);
+        out[..x0].fill(row[0]);
+        out[x0..x0 + w].copy_from_slice(row);
+        out[x0 + w..].fill(row[w - 1]);
+    }
+}
+
+/// Bilinear resize of the whole of `src` into `dst`'s size, sampling at pixel centres as
+/// OpenCV's `INTER_LINEAR` does (`x_src = (x + 0.5) * w / dw - 0.5`, clamped to the image).
+fn stretch(src: &Gray, dst: &mut Gray) {
+    let (w, h) = src.size();
+    let (dw, dh) = dst.size();
+    let coord = |x: usize, n: usize, dn: usize| {
+        let s = ((x as f64 + 0.5) * n as f64 / dn as f64 - 0.5).clamp(0.0, (n - 1) as f64);
+        let i = (s as usize).min(n - 1);
+        (i, (i + 1).min(n - 1), s - i as f64)
+    };
+    for y in 0..dh {
+        let (y0, y1, fy) = coord(y, h, dh);
+        let (a, b) = (src.row(y0), src.row(y1));
+        for x in 0..dw {
+            let (x0, x1, fx) = coord(x, w, dw);
+            let top = a[x0] as f64 * (1.0 - fx) + a[x1] as f64 * fx;
+            let bottom = b[x0] as f64 * (1.0 - fx) + b[x1] as f64 * fx;
+            dst.set(x, y, (top * (1.0 - fy) + bottom * fy).round() as u8);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A 4:3 frame whose floor (255) is the lower half and, to the right of column `wall`, nothing.
+    fn frame(w: usize, h: usize, wall: usize) -> Gray {
+        let mut g = Gray::new(w, h);
+        for y in h / 2..h {
+            for x in 0..wall.min(w) {
+                g.set(x, y, 255);
+            }
+        }
+        g
+    }
+
+    #[test]
+    fn names_round_trip() {
+        for l in MaskLayout::ALL {
+            assert_eq!(MaskLayout::from_name(l.name()), Some(l));
+        }
+        assert_eq!(MaskLayout::from_name("letterbox"), None);
+    }
+
+    #[test]
+    fn auto_takes_the_frames_aspect_as_the_frame_and_others_as_crops() {
+        let f = (320, 240);
+        assert_eq!(MaskLayout::Auto.resolve(320, 240, f), MaskLayout::Frame);
+        assert_eq!(MaskLayout::Auto.resolve(135, 101, f), MaskLayout::Frame);
+        assert_eq!(MaskLayout::Auto.resolve(101, 76, f), MaskLayout::Frame);
+        assert_eq!(MaskLayout::Auto.resolve(101, 101, f), MaskLayout::Crop);
+        assert_eq!(MaskLayout::Auto.resolve(640, 360, f), MaskLayout::Crop);
+        assert_eq!(MaskLayout::Squash.resolve(320, 240, f), MaskLayout::Squash);
+    }
+
+    #[test]
+    fn a_whole_frame_is_left_as_it_is() {
+        let mut fit = FrameFitter::new(MaskLayout::Auto, 320, 240);
+        let orig = frame(160, 120, 100);
+        let (m, l) = fit.fit(&orig);
+        assert_eq!(l, MaskLayout::Frame);
+        assert_eq!(m, &orig);
+        // Frame is taken at its word even for a square.
+        let mut fit = FrameFitter::new(MaskLayout::Frame, 320, 240);
+        let sq = frame(50, 50, 30);
+        let (m, l) = fit.fit(&sq);
+        assert_eq!(l, MaskLayout::Frame);
+        assert_eq!(m, &sq);
+    }
+
+    #[test]
+    fn a_crop_is_put_back_in_the_middle_of_its_frame_with_its_edges_carried_out() {
+        // The centred 120x120 square of a 160x120 frame whose floor ends at column 110.
+        let full = frame(160, 120, 110);
+        let mut crop = Gray::new(120, 120);
+        for y in 0..120 {
+            crop.row_mut(y).copy_from_slice(&full.row(y)[20..140]);
+        }
+        let mut fit = FrameFitter::new(MaskLayout::Auto, 320, 240);
+        let (crop, l) = fit.fit(&crop);
+        assert_eq!(l, MaskLayout::Crop);
+        assert_eq!(crop.size(), (160, 120));
+        for y in 0..120 {
+            // Inside the crop: the frame itself.
+            assert_eq!(&crop.row(y)[20..140], &full.row(y)[20..140], "row {y}");
+            // Left margin: the crop's left edge (floor in the lower half), right margin: its
+            // right edge (no floor beyond the wall).
+            let floor = if y >= 60 { 255 } else { 0 };
+            assert!(crop.row(y)[..20].iter().all(|&v| v == floor), "row {y}");
+            assert!(crop.row(y)[140..].iter().all(|&v| v == 0), "row {y}");
+        }
+    }
+
+    #[test]
+    fn a_wide_crop_gets_rows_above_and_below() {
+        let mut m = Gray::filled(160, 90, 255);
+        m.set(0, 0, 7);
+        let mut fit = FrameFitter::new(MaskLayout::Crop, 320, 240);
+        let (m, _) = fit.fit(&m);
+        assert_eq!(m.size(), (160, 120));
+        // 15 rows above copy the first row.
+        assert_eq!(m.get(0, 0), 7);
+        assert_eq!(m.get(0, 15), 7);
+        assert_eq!(m.get(0, 16), 255);
+        assert_eq!(m.get(0, 119), 255);
+    }
+
+    #[test]
+    fn a_squashed_frame_is_stretched_back() {
+        let full = frame(160, 120, 110);
+        // Squash it to 120x120 by nearest neighbour, then stretch back.
+        let mut sq = Gray::new(120, 120);
+        for y in 0..120 {
+            for x in 0..120 {
+                sq.set(x, y, full.get(x * 160 / 120, y));
+            }
+        }
+        let mut fit = FrameFitter::new(MaskLayout::Squash, 320, 240);
+        let (sq, l) = fit.fit(&sq);
+        assert_eq!(l, MaskLayout::Squash);
+        assert_eq!(sq.size(), (160, 120));
+        // Away from the wall's edge the floor is back where it was.
+        for y in 0..120 {
+            for x in (0..105).chain(115..160) {
+                assert_eq!(sq.get(x, y) >= 128, full.get(x, y) >= 128, "({x}, {y})");
+            }
+        }
+    }
+}
