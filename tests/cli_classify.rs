@@ -556,16 +556,10 @@ fn classify_reads_square_masks_as_crops_or_squashed_frames_by_layout() {
     }
     assert_eq!(full.len(), 12);
     let run = |images: &[String], layout: &str| -> Vec<serde_json::Value> {
-        let mut args = vec!["classify", "--fused", "--json", "--layout", layout];
-        args.extend(images.iter().map(|s| s.as_str()));
-        let out = navcam(&args);
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        String::from_utf8(out.stdout)
-            .unwrap()
+        let mut cmd = common::navcam();
+        cmd.args(["classify", "--fused", "--json", "--layout", layout])
+            .args(images);
+        common::stdout_of(&mut cmd)
             .lines()
             .map(|l| serde_json::from_str(l).unwrap())
             .collect()

@@ -97,3 +97,77 @@ fn eval_runs_the_seg_pipeline() {
     assert_eq!(last["n"], 8, "{text}");
     assert_eq!(last["pipeline"], "seg", "{text}");
 }
+
+#[test]
+fn eval_fits_square_photographs_to_the_frame_before_segmenting() {
+    // The 8 held-out frames as their centred 240x240 crops (a square camera, or the thesis's
+    // square images): with the default `--layout auto` the segmenter reads each crop inside a
+    // rebuilt 4:3 frame, at the scale it was trained on, and the free distances `seg-geom`
+    // reads off its mask come near the whole frame's; taken as a whole frame (`--layout
+    // frame`) they do not.
+    let dir = tempfile::tempdir().unwrap();
+    for class in ["Left", "Straight", "Right", "Blocked"] {
+        let out = dir.path().join(class);
+        std::fs::create_dir_all(&out).unwrap();
+        for e in std::fs::read_dir(data("segment").join(class))
+            .unwrap()
+            .flatten()
+        {
+            let name = e.file_name().to_string_lossy().into_owned();
+            if !name.ends_with(".left.png") {
+                continue;
+            }
+            let rgb = navcam::imageio::read_rgb(&e.path()).unwrap();
+            let (w, h) = rgb.size();
+            let x0 = (w - h) / 2;
+            let mut crop = navcam::image::Rgb::new(h, h);
+            for y in 0..h {
+                crop.row_mut(y).copy_from_slice(&rgb.row(y)[x0..x0 + h]);
+            }
+            navcam::imageio::write_rgb(&out.join(&name), &crop).unwrap();
+        }
+    }
+    let free = |data_dir: &std::path::Path, layout: &str| -> Vec<(String, Vec<f64>)> {
+        let mut cmd = common::navcam();
+        cmd.args([
+            "eval",
+            "--pipeline",
+            "seg-geom",
+            "--verbose",
+            "--layout",
+            layout,
+            "--data",
+        ])
+        .arg(data_dir);
+        common::stdout_of(&mut cmd)
+            .lines()
+            .filter_map(|l| {
+                let mut it = l.split('\t');
+                let id = it.next()?.to_owned();
+                let f = it.nth(1)?.split('[').nth(1)?.split(']').next()?;
+                Some((id, f.split(", ").map(|v| v.parse().unwrap()).collect()))
+            })
+            .collect()
+    };
+    let whole = free(&data("segment"), "auto");
+    assert_eq!(whole.len(), 8);
+    let dist = |rows: &[(String, Vec<f64>)]| -> f64 {
+        assert_eq!(rows.len(), 8);
+        rows.iter()
+            .zip(&whole)
+            .map(|((ia, a), (ib, b))| {
+                assert_eq!(ia, ib);
+                a.iter().zip(b).map(|(x, y)| (x - y).abs()).sum::<f64>()
+            })
+            .sum::<f64>()
+            / 8.0
+    };
+    let (fitted, as_frame) = (
+        dist(&free(dir.path(), "auto")),
+        dist(&free(dir.path(), "frame")),
+    );
+    eprintln!(
+        "mean L1 of f(theta) from the whole frame's: fitted {fitted:.3} m, as a frame {as_frame:.3} m"
+    );
+    assert!(fitted < 0.6 * as_frame, "{fitted} vs {as_frame}");
+}

@@ -18,10 +18,14 @@
 //! before, 90.05 % stretched back; squashed masks read as crops 85.9 %, crops read as squashed
 //! 82.65 %. (Whole frames: 91.0 %.)
 //!
-//! [`FrameFitter`] keeps its buffer between masks: after the first mask of a size it does not
+//! A photograph of another shape is fitted the same way before a segmenter reads it
+//! ([`FrameFitter::fit_rgb`]), so that the segmenter sees the scale it was trained on and
+//! its mask is the whole frame.
+//!
+//! [`FrameFitter`] keeps its buffers between masks: after the first mask of a size it does not
 //! allocate (a mask read as the frame is passed through, not copied).
 
-use crate::image::Gray;
+use crate::image::{Gray, Image, Rgb};
 
 /// Largest relative difference of aspect ratios for [`MaskLayout::Auto`] to take a mask as the
 /// whole frame (2 %: 101x76 and 135x101 are 4:3; 101x101 is not).
@@ -96,12 +100,40 @@ fn frame_size(size: (usize, usize), frame: (usize, usize)) -> (usize, usize) {
     }
 }
 
-/// Redraws masks as the rig's whole frame ([`MaskLayout`]), with its buffer reused.
+/// A pixel [`FrameFitter`] can stretch: bilinear mixing, rounded to nearest.
+pub trait Pixel: Copy + Default {
+    /// `a * (1 - t) + b * t` (not yet rounded: `mix` of two mixes rounds once).
+    fn lerp(a: Self, b: Self, t: f64) -> [f64; 3];
+    /// `a * (1 - t) + b * t` of two [`Pixel::lerp`] results, rounded into a pixel.
+    fn mix(a: [f64; 3], b: [f64; 3], t: f64) -> Self;
+}
+
+impl Pixel for u8 {
+    fn lerp(a: u8, b: u8, t: f64) -> [f64; 3] {
+        [a as f64 * (1.0 - t) + b as f64 * t, 0.0, 0.0]
+    }
+    fn mix(a: [f64; 3], b: [f64; 3], t: f64) -> u8 {
+        (a[0] * (1.0 - t) + b[0] * t).round() as u8
+    }
+}
+
+impl Pixel for [u8; 3] {
+    fn lerp(a: [u8; 3], b: [u8; 3], t: f64) -> [f64; 3] {
+        std::array::from_fn(|c| a[c] as f64 * (1.0 - t) + b[c] as f64 * t)
+    }
+    fn mix(a: [f64; 3], b: [f64; 3], t: f64) -> [u8; 3] {
+        std::array::from_fn(|c| (a[c] * (1.0 - t) + b[c] * t).round() as u8)
+    }
+}
+
+/// Redraws masks (and the photographs a segmenter reads) as the rig's whole frame
+/// ([`MaskLayout`]), with its buffers reused.
 #[derive(Clone, Debug)]
 pub struct FrameFitter {
     layout: MaskLayout,
     frame: (usize, usize),
     out: Gray,
+    out_rgb: Rgb,
 }
 
 impl FrameFitter {
@@ -112,6 +144,7 @@ impl FrameFitter {
             layout,
             frame: (frame_width.max(1), frame_height.max(1)),
             out: Gray::default(),
+            out_rgb: Rgb::default(),
         }
     }
 
@@ -122,27 +155,43 @@ impl FrameFitter {
     /// The frame `mask` shows (`mask` itself when it is read as the frame, else the fitter's
     /// buffer) and the layout it was read with. An empty mask is returned as it is.
     pub fn fit<'a>(&'a mut self, mask: &'a Gray) -> (&'a Gray, MaskLayout) {
-        let (w, h) = mask.size();
-        let layout = self.layout.resolve(w, h, self.frame);
-        if w == 0 || h == 0 || layout == MaskLayout::Frame {
-            return (mask, layout);
-        }
-        let (fw, fh) = frame_size((w, h), self.frame);
-        if (fw, fh) == (w, h) {
-            return (mask, layout);
-        }
-        self.out.reshape(fw, fh);
-        match layout {
-            MaskLayout::Crop => embed(mask, &mut self.out),
-            _ => stretch(mask, &mut self.out),
-        }
-        (&self.out, layout)
+        fit_into(self.layout, self.frame, mask, &mut self.out)
     }
+
+    /// As [`FrameFitter::fit`] for a photograph: the frame a segmenter should see, so that
+    /// its mask is the whole frame's (a crop's missing sides are its edge colours carried out).
+    pub fn fit_rgb<'a>(&'a mut self, image: &'a Rgb) -> (&'a Rgb, MaskLayout) {
+        fit_into(self.layout, self.frame, image, &mut self.out_rgb)
+    }
+}
+
+/// [`FrameFitter::fit`] for any pixel type, into `out`.
+fn fit_into<'a, T: Pixel>(
+    layout: MaskLayout,
+    frame: (usize, usize),
+    img: &'a Image<T>,
+    out: &'a mut Image<T>,
+) -> (&'a Image<T>, MaskLayout) {
+    let (w, h) = img.size();
+    let layout = layout.resolve(w, h, frame);
+    if w == 0 || h == 0 || layout == MaskLayout::Frame {
+        return (img, layout);
+    }
+    let (fw, fh) = frame_size((w, h), frame);
+    if (fw, fh) == (w, h) {
+        return (img, layout);
+    }
+    out.reshape(fw, fh);
+    match layout {
+        MaskLayout::Crop => embed(img, out),
+        _ => stretch(img, out),
+    }
+    (out, layout)
 }
 
 /// `src` centred in `dst` (at least as large in both directions), the margins replicating
 /// `src`'s nearest edge pixel.
-fn embed(src: &Gray, dst: &mut Gray) {
+fn embed<T: Pixel>(src: &Image<T>, dst: &mut Image<T>) {
     let (w, h) = src.size();
     let (dw, dh) = dst.size();
     let (x0, y0) = ((dw - w) / 2, (dh - h) / 2);
@@ -157,7 +206,7 @@ fn embed(src: &Gray, dst: &mut Gray) {
 
 /// Bilinear resize of the whole of `src` into `dst`'s size, sampling at pixel centres as
 /// OpenCV's `INTER_LINEAR` does (`x_src = (x + 0.5) * w / dw - 0.5`, clamped to the image).
-fn stretch(src: &Gray, dst: &mut Gray) {
+fn stretch<T: Pixel>(src: &Image<T>, dst: &mut Image<T>) {
     let (w, h) = src.size();
     let (dw, dh) = dst.size();
     let coord = |x: usize, n: usize, dn: usize| {
@@ -170,9 +219,8 @@ fn stretch(src: &Gray, dst: &mut Gray) {
         let (a, b) = (src.row(y0), src.row(y1));
         for x in 0..dw {
             let (x0, x1, fx) = coord(x, w, dw);
-            let top = a[x0] as f64 * (1.0 - fx) + a[x1] as f64 * fx;
-            let bottom = b[x0] as f64 * (1.0 - fx) + b[x1] as f64 * fx;
-            dst.set(x, y, (top * (1.0 - fy) + bottom * fy).round() as u8);
+            let (top, bottom) = (T::lerp(a[x0], a[x1], fx), T::lerp(b[x0], b[x1], fx));
+            dst.set(x, y, T::mix(top, bottom, fy));
         }
     }
 }
@@ -247,6 +295,24 @@ mod tests {
             assert!(crop.row(y)[..20].iter().all(|&v| v == floor), "row {y}");
             assert!(crop.row(y)[140..].iter().all(|&v| v == 0), "row {y}");
         }
+    }
+
+    #[test]
+    fn photographs_are_fitted_like_masks() {
+        let mut rgb = Rgb::filled(90, 90, [10, 20, 30]);
+        rgb.set(0, 45, [200, 100, 50]);
+        let mut fit = FrameFitter::new(MaskLayout::Auto, 4, 3);
+        let (out, l) = fit.fit_rgb(&rgb);
+        assert_eq!(l, MaskLayout::Crop);
+        assert_eq!(out.size(), (120, 90));
+        // The crop's left edge pixel is carried out to the frame's left edge.
+        assert_eq!(out.get(0, 45), [200, 100, 50]);
+        assert_eq!(out.get(15, 45), [200, 100, 50]);
+        assert_eq!(out.get(16, 45), [10, 20, 30]);
+        let mut fit = FrameFitter::new(MaskLayout::Squash, 4, 3);
+        let (out, _) = fit.fit_rgb(&rgb);
+        assert_eq!(out.size(), (120, 90));
+        assert_eq!(out.get(60, 10), [10, 20, 30]);
     }
 
     #[test]

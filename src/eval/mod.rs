@@ -297,10 +297,11 @@ pub fn build(kind: PipelineKind, config: &PipelineConfig) -> Result<Box<dyn Pipe
         PipelineKind::Seg => Box::new(
             Seg::new(&config.segmenter_model, &config.classifier_model)?.with_layout(config.layout),
         ),
-        PipelineKind::MaskGeom => Box::new(Geom::new(None).with_layout(config.layout)),
-        PipelineKind::SegGeom => Box::new(
-            Geom::new(Some(Segmenter::load(&config.segmenter_model)?)).with_layout(config.layout),
-        ),
+        PipelineKind::MaskGeom => Box::new(Geom::new(None, config.layout)),
+        PipelineKind::SegGeom => Box::new(Geom::new(
+            Some(Segmenter::load(&config.segmenter_model)?),
+            config.layout,
+        )),
         PipelineKind::MaskFused => Box::new(Fused::new(None, config)?),
         PipelineKind::SegFused => Box::new(Fused::new(
             Some(Segmenter::load(&config.segmenter_model)?),
@@ -447,9 +448,9 @@ impl Pipeline for Seg {
             .left_image()
             .ok_or_else(|| EvalError::missing(sample, "left image (*.left.png)", "seg"))?;
         let rgb = read_rgb(path)?;
-        self.segmenter.segment(&rgb, &mut self.mask)?;
-        let (mask, _) = self.fitter.fit(&self.mask);
-        Ok(self.classifier.classify(mask)?)
+        let (rgb, _) = self.fitter.fit_rgb(&rgb);
+        self.segmenter.segment(rgb, &mut self.mask)?;
+        Ok(self.classifier.classify(&self.mask)?)
     }
 }
 
@@ -457,35 +458,25 @@ impl Pipeline for Seg {
 /// the label rule on the free distances the mask shows ([`MaskGeometry`], the product's rig
 /// scaled to the mask). The probabilities are the rule's label with certainty.
 pub struct Geom {
-    segmenter: Option<Segmenter>,
+    masks: MaskReader,
     geometry: MaskGeometry,
-    mask: Gray,
-    fitter: FrameFitter,
     free: FreeSpace,
 }
 
 impl Geom {
-    /// `mask-geom` without a segmenter, `seg-geom` with one.
-    pub fn new(segmenter: Option<Segmenter>) -> Geom {
+    /// `mask-geom` without a segmenter, `seg-geom` with one; masks read with `layout`.
+    pub fn new(segmenter: Option<Segmenter>, layout: MaskLayout) -> Geom {
         Geom {
-            segmenter,
+            masks: MaskReader::new(segmenter, layout),
             geometry: product_geometry(),
-            mask: Gray::default(),
-            fitter: product_fitter(MaskLayout::Auto),
             free: [0.0; 7],
         }
-    }
-
-    /// Reads masks with `layout` ([`MaskLayout`]).
-    pub fn with_layout(mut self, layout: MaskLayout) -> Geom {
-        self.fitter = product_fitter(layout);
-        self
     }
 }
 
 impl Pipeline for Geom {
     fn name(&self) -> &'static str {
-        match self.segmenter {
+        match self.masks.segmenter {
             Some(_) => PipelineKind::SegGeom.name(),
             None => PipelineKind::MaskGeom.name(),
         }
@@ -493,8 +484,7 @@ impl Pipeline for Geom {
 
     fn predict(&mut self, sample: &Sample) -> Result<Probabilities, EvalError> {
         let name = self.name();
-        sample_mask(self.segmenter.as_mut(), sample, name, &mut self.mask)?;
-        let (mask, _) = self.fitter.fit(&self.mask);
+        let mask = self.masks.read(sample, name)?;
         let (label, free) = self.geometry.classify(mask);
         self.free = free;
         let mut p = [0.0; NUM_CLASSES];
@@ -511,12 +501,10 @@ impl Pipeline for Geom {
 /// image): the classifier's probabilities and the mask's geometry ([`MaskGeometry`]) through the
 /// fusion weights fitted for that mask source ([`Fusion`]).
 pub struct Fused {
-    segmenter: Option<Segmenter>,
+    masks: MaskReader,
     classifier: Classifier,
     geometry: MaskGeometry,
     fusion: Fusion,
-    mask: Gray,
-    fitter: FrameFitter,
     /// The last sample's network probabilities, free distances and geometry label.
     last: (Probabilities, FreeSpace, Label),
 }
@@ -530,12 +518,10 @@ impl Fused {
             None => MaskSource::GroundTruth,
         };
         Ok(Fused {
-            segmenter,
+            masks: MaskReader::new(segmenter, config.layout),
             classifier: Classifier::load(&config.classifier_model)?,
             geometry: product_geometry(),
             fusion: Fusion::load(&crate::nn::locate(&config.fusion), source)?,
-            mask: Gray::default(),
-            fitter: product_fitter(config.layout),
             last: ([0.0; NUM_CLASSES], [0.0; 7], Label::Blocked),
         })
     }
@@ -543,7 +529,7 @@ impl Fused {
 
 impl Pipeline for Fused {
     fn name(&self) -> &'static str {
-        match self.segmenter {
+        match self.masks.segmenter {
             Some(_) => PipelineKind::SegFused.name(),
             None => PipelineKind::MaskFused.name(),
         }
@@ -551,8 +537,7 @@ impl Pipeline for Fused {
 
     fn predict(&mut self, sample: &Sample) -> Result<Probabilities, EvalError> {
         let name = self.name();
-        sample_mask(self.segmenter.as_mut(), sample, name, &mut self.mask)?;
-        let (mask, _) = self.fitter.fit(&self.mask);
+        let mask = self.masks.read(sample, name)?;
         let p = self.classifier.classify(mask)?;
         let (label, free) = self.geometry.classify(mask);
         self.last = (p, free, label);
@@ -586,24 +571,41 @@ fn free_text(free: &FreeSpace) -> String {
     format!("f(-30..30 deg) = [{}] m", f.join(", "))
 }
 
-/// The floor mask `pipeline` reads for `sample` into `mask`: with a segmenter, its mask of the
-/// left image; without, the ground-truth mask.
-fn sample_mask(
-    segmenter: Option<&mut Segmenter>,
-    sample: &Sample,
-    pipeline: &'static str,
-    mask: &mut Gray,
-) -> Result<(), EvalError> {
-    match segmenter {
-        Some(seg) => {
-            let path = sample
-                .left_image()
-                .ok_or_else(|| EvalError::missing(sample, "left image (*.left.png)", pipeline))?;
-            seg.segment(&read_rgb(path)?, mask)?;
+/// Where the geometry and fused pipelines get their masks: the ground-truth mask, or with a
+/// segmenter its mask of the left image (the photograph fitted to the frame first), either
+/// read as the rig's whole frame ([`MaskLayout`]).
+struct MaskReader {
+    segmenter: Option<Segmenter>,
+    fitter: FrameFitter,
+    mask: Gray,
+}
+
+impl MaskReader {
+    fn new(segmenter: Option<Segmenter>, layout: MaskLayout) -> MaskReader {
+        MaskReader {
+            segmenter,
+            fitter: product_fitter(layout),
+            mask: Gray::default(),
         }
-        None => *mask = read_mask(sample, pipeline)?,
     }
-    Ok(())
+
+    /// `sample`'s mask for `pipeline`, as the whole frame.
+    fn read(&mut self, sample: &Sample, pipeline: &'static str) -> Result<&Gray, EvalError> {
+        match self.segmenter.as_mut() {
+            Some(seg) => {
+                let path = sample.left_image().ok_or_else(|| {
+                    EvalError::missing(sample, "left image (*.left.png)", pipeline)
+                })?;
+                let rgb = read_rgb(path)?;
+                seg.segment(self.fitter.fit_rgb(&rgb).0, &mut self.mask)?;
+                Ok(&self.mask)
+            }
+            None => {
+                self.mask = read_mask(sample, pipeline)?;
+                Ok(self.fitter.fit(&self.mask).0)
+            }
+        }
+    }
 }
 
 /// `sample`'s ground-truth floor mask (`*.floor.png`, or a plain image that is a mask), for
