@@ -5,8 +5,8 @@
 //! - the committed ones in `tests/data/sessions` (or `NAVCAM_SIM_SESSIONS`);
 //! - fresh worlds, written by the simulator on the spot into the temporary directory exactly as
 //!   `navcam sim session --seed S --frames 20 --truth masks` writes them (camera effects on,
-//!   JPEG): seeds 2000..2012 by default, `NAVCAM_SIM_FRESH=FIRST..END` for others, `0..0` for
-//!   none. Stop 15 chose `F_THETA_MIN_MATCHED` on seeds 2000..2012 (checked on 2100..2112);
+//!   JPEG): seeds 2000..2012 by default, `NAVCAM_SIM_FRESH=FIRST..END` for others (a comma list
+//!   of ranges pools them into one set), `0..0` for none. Stop 15 chose `F_THETA_MIN_MATCHED` on seeds 2000..2012 (checked on 2100..2112);
 //!   nothing else was tuned on these worlds.
 //!
 //! [`StereoPipeline`] runs on every pair with the default rig (so frames under 25 % matched
@@ -83,15 +83,19 @@ fn main() {
 /// Writes (or reuses) the fresh worlds' sessions; returns their directories.
 fn fresh_sessions() -> Vec<PathBuf> {
     let spec = std::env::var("NAVCAM_SIM_FRESH").unwrap_or_else(|_| "2000..2012".into());
-    let Some((a, b)) = spec
-        .split_once("..")
-        .and_then(|(a, b)| Some((a.parse::<u64>().ok()?, b.parse::<u64>().ok()?)))
-    else {
-        panic!("NAVCAM_SIM_FRESH must look like 2000..2012, not {spec:?}");
+    let ranges: Option<Vec<(u64, u64)>> = spec
+        .split(',')
+        .map(|r| {
+            let (a, b) = r.trim().split_once("..")?;
+            Some((a.parse::<u64>().ok()?, b.parse::<u64>().ok()?))
+        })
+        .collect();
+    let Some(ranges) = ranges else {
+        panic!("NAVCAM_SIM_FRESH must look like 2000..2012 or 2000..2012,3000..3024, not {spec:?}");
     };
     let base = std::env::temp_dir().join("navcam-stereo-sim");
     let mut dirs = Vec::new();
-    for seed in a..b {
+    for seed in ranges.into_iter().flat_map(|(a, b)| a..b) {
         let dir = base.join(format!("seed{seed}-{FRESH_FRAMES}"));
         if !dir.join("frames.jsonl").exists() {
             let _ = std::fs::remove_dir_all(&dir);
