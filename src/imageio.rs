@@ -76,6 +76,28 @@ pub fn read_gray(path: &Path) -> Result<Gray, ImageIoError> {
     })
 }
 
+/// Reads a floor mask (255 floor, 0 other) as [`read_gray`] does, except that a mask stored as
+/// class indices (every pixel 0 or 1, at least 0.5 % of them 1: how label PNGs often store a
+/// binary mask) is scaled to 0 / 255 rather than read as black. A black mask with a few 1s
+/// (JPEG noise) stays black.
+pub fn read_mask(path: &Path) -> Result<Gray, ImageIoError> {
+    let mut mask = read_gray(path)?;
+    scale_index_mask(&mut mask);
+    Ok(mask)
+}
+
+/// Scales a 0 / 1 class-index mask to 0 / 255 in place; returns whether it was one.
+pub fn scale_index_mask(mask: &mut Gray) -> bool {
+    let d = mask.data_mut();
+    let ones = d.iter().filter(|&&v| v == 1).count();
+    if d.iter().all(|&v| v <= 1) && ones * 200 >= d.len() && ones > 0 {
+        d.iter_mut().for_each(|v| *v *= 255);
+        true
+    } else {
+        false
+    }
+}
+
 fn write_with(
     path: &Path,
     bytes: &[u8],
@@ -238,6 +260,29 @@ pub fn parse_pfm<R: BufRead>(mut r: R) -> Result<FloatMap, String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn class_index_masks_read_as_floor_masks() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("m.png");
+        // Lower half floor, stored as 0 / 1.
+        let mut m = Gray::new(8, 6);
+        for y in 3..6 {
+            m.row_mut(y).fill(1);
+        }
+        write_gray(&p, &m).unwrap();
+        let read = read_mask(&p).unwrap();
+        assert!(read.data()[..24].iter().all(|&v| v == 0));
+        assert!(read.data()[24..].iter().all(|&v| v == 255));
+        // A 0 / 255 mask is left as it is.
+        write_gray(&p, &read).unwrap();
+        assert_eq!(read_mask(&p).unwrap(), read);
+        // One stray 1 in 400 pixels (under 0.5 %) is noise: the mask stays black.
+        let mut black = Gray::new(20, 20);
+        black.set(3, 3, 1);
+        assert!(!scale_index_mask(&mut black));
+        assert_eq!(black.get(3, 3), 1);
+    }
 
     #[test]
     fn pfm_roundtrip_keeps_orientation_and_inf() {

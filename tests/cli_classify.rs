@@ -616,3 +616,24 @@ fn classify_reads_square_masks_as_crops_or_squashed_frames_by_layout() {
         "{crop_right:?} {squash_right:?}"
     );
 }
+
+#[test]
+fn classify_reads_class_index_masks_like_black_and_white_ones() {
+    // A held-out simulator mask stored as class indices (floor 1, other 0) gives the same
+    // output as the same mask stored as 0 / 255.
+    let src = data("classify/sim/Left/0005.floor.png");
+    let mut m = navcam::imageio::read_gray(&src).unwrap();
+    m.data_mut()
+        .iter_mut()
+        .for_each(|v| *v = u8::from(*v > 127));
+    let dir = tempfile::tempdir().unwrap();
+    let index = dir.path().join("0005.index.png");
+    navcam::imageio::write_gray(&index, &m).unwrap();
+    let label_and_probs = |p: &std::path::Path| {
+        let mut cmd = common::navcam();
+        cmd.args(["classify", "--fused"]).arg(p);
+        let out = common::stdout_of(&mut cmd);
+        out.split('\t').skip(1).collect::<Vec<_>>().join("\t")
+    };
+    assert_eq!(label_and_probs(&index), label_and_probs(&src));
+}

@@ -9,7 +9,7 @@ use navcam::classify::fusion::{DEFAULT_FUSION, Fusion, MaskSource};
 use navcam::classify::geometry::{GeometryParams, MaskGeometry};
 use navcam::classify::layout::{FrameFitter, MaskLayout};
 use navcam::classify::{Classifier, DEFAULT_MODEL, top_label};
-use navcam::imageio::read_gray;
+use navcam::imageio::read_mask;
 use navcam::nav::Label;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -61,7 +61,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let rig = navcam::rig::Rig::default();
     let mut fitter = FrameFitter::new(args.layout, rig.width as usize, rig.height as usize);
     for path in &args.images {
-        let raw = read_gray(path)?;
+        let raw = read_mask(path)?;
         let (mask, layout) = fitter.fit(&raw);
         let net = classifier
             .classify(mask)

@@ -5,7 +5,7 @@
 
 use anyhow::{Context, bail};
 use navcam::image::Gray;
-use navcam::imageio::{read_gray, read_rgb, write_gray};
+use navcam::imageio::{read_mask, read_rgb, write_gray};
 use navcam::segment::{DEFAULT_MODEL, Segmenter, floor_iou};
 use std::collections::HashSet;
 use std::path::PathBuf;
@@ -62,7 +62,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             / mask.data().len().max(1) as f64;
         let iou = match args.truth.get(i) {
             Some(t) => {
-                let truth = read_gray(t)?;
+                let truth = read_mask(t)?;
                 if truth.size() != mask.size() {
                     bail!(
                         "ground truth {} is {}x{}, image {} is {}x{}",

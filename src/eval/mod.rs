@@ -18,7 +18,7 @@ use crate::classify::geometry::{GeometryParams, MaskGeometry};
 use crate::classify::layout::{FrameFitter, MaskLayout};
 use crate::classify::{Classifier, ClassifyError, NUM_CLASSES, Probabilities, top_label};
 use crate::image::Gray;
-use crate::imageio::{ImageIoError, read_gray, read_rgb};
+use crate::imageio::{ImageIoError, read_rgb};
 use crate::nav::{FreeSpace, Label};
 use crate::segment::{SegmentError, Segmenter};
 use serde::Serialize;
@@ -614,7 +614,7 @@ fn read_mask(sample: &Sample, pipeline: &'static str) -> Result<Gray, EvalError>
     let path = sample
         .mask_image()
         .ok_or_else(|| EvalError::missing(sample, "floor mask (*.floor.png)", pipeline))?;
-    let mask = read_gray(path)?;
+    let mask = crate::imageio::read_mask(path)?;
     if sample.floor.is_none() && !dataset::is_mask(&mask) {
         return Err(EvalError::Sample {
             id: sample.id.clone(),
