@@ -171,3 +171,69 @@ fn eval_fits_square_photographs_to_the_frame_before_segmenting() {
     );
     assert!(fitted < 0.6 * as_frame, "{fitted} vs {as_frame}");
 }
+
+#[test]
+fn segment_writes_square_photographs_masks_at_their_size_from_the_rebuilt_frame() {
+    // The 8 held-out frames and their ground-truth masks as centred 240x240 crops: `navcam
+    // segment` (default `--layout auto`) segments each inside its rebuilt 4:3 frame and writes
+    // the crop's part, at 240x240; its IoU beats segmenting the square as it is.
+    let dir = tempfile::tempdir().unwrap();
+    let (mut images, mut truths) = (Vec::new(), Vec::new());
+    for class in ["Left", "Straight", "Right", "Blocked"] {
+        for e in std::fs::read_dir(data("segment").join(class))
+            .unwrap()
+            .flatten()
+        {
+            let name = e.file_name().to_string_lossy().into_owned();
+            let Some(stem) = name.strip_suffix(".left.png") else {
+                continue;
+            };
+            let rgb = navcam::imageio::read_rgb(&e.path()).unwrap();
+            let truth = read_gray(&e.path().with_file_name(format!("{stem}.floor.png"))).unwrap();
+            let (w, h) = rgb.size();
+            let x0 = (w - h) / 2;
+            let mut crop = navcam::image::Rgb::new(h, h);
+            let mut tcrop = navcam::image::Gray::new(h, h);
+            for y in 0..h {
+                crop.row_mut(y).copy_from_slice(&rgb.row(y)[x0..x0 + h]);
+                tcrop.row_mut(y).copy_from_slice(&truth.row(y)[x0..x0 + h]);
+            }
+            let (pi, pt) = (
+                dir.path().join(format!("{class}{stem}.png")),
+                dir.path().join(format!("{class}{stem}.truth.png")),
+            );
+            navcam::imageio::write_rgb(&pi, &crop).unwrap();
+            navcam::imageio::write_gray(&pt, &tcrop).unwrap();
+            images.push(pi);
+            truths.push(pt);
+        }
+    }
+    assert_eq!(images.len(), 8);
+    let mean_iou = |layout: &str| -> f64 {
+        let out = dir.path().join(format!("masks-{layout}"));
+        let mut cmd = common::navcam();
+        cmd.args(["segment", "--json", "--layout", layout, "--out"])
+            .arg(&out)
+            .args(&images)
+            .arg("--truth")
+            .args(&truths);
+        let text = common::stdout_of(&mut cmd);
+        let rows: Vec<serde_json::Value> = text
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect();
+        assert_eq!(rows.len(), 8);
+        for r in &rows {
+            let mask = read_gray(std::path::Path::new(r["mask"].as_str().unwrap())).unwrap();
+            assert_eq!(mask.size(), (240, 240));
+        }
+        rows.iter()
+            .map(|r| r["iou"].as_f64().unwrap_or(1.0))
+            .sum::<f64>()
+            / 8.0
+    };
+    let (fitted, as_is) = (mean_iou("auto"), mean_iou("frame"));
+    eprintln!("mean IoU of 240x240 crops: fitted {fitted:.3}, as they are {as_is:.3}");
+    assert!(fitted > as_is + 0.03, "{fitted} vs {as_is}");
+    assert!(fitted > 0.85, "{fitted}");
+}

@@ -165,6 +165,36 @@ impl FrameFitter {
     }
 }
 
+impl FrameFitter {
+    /// The inverse of [`FrameFitter::fit`] for a mask of the frame an image of `size` was
+    /// fitted to (with `layout`, as `fit` returned it): the part of `frame_mask` over the image
+    /// (a crop's region; a squashed frame resized back, thresholded at 128), into `out`.
+    pub fn unfit(frame_mask: &Gray, layout: MaskLayout, size: (usize, usize), out: &mut Gray) {
+        let (w, h) = size;
+        out.reshape(w, h);
+        if frame_mask.size() == size {
+            out.copy_from(frame_mask);
+            return;
+        }
+        match layout {
+            MaskLayout::Squash => {
+                stretch(frame_mask, out);
+                out.data_mut()
+                    .iter_mut()
+                    .for_each(|v| *v = if *v >= 128 { 255 } else { 0 });
+            }
+            _ => {
+                let (fw, fh) = frame_mask.size();
+                let (x0, y0) = ((fw - w.min(fw)) / 2, (fh - h.min(fh)) / 2);
+                for y in 0..h.min(fh) {
+                    out.row_mut(y)[..w.min(fw)]
+                        .copy_from_slice(&frame_mask.row(y0 + y)[x0..x0 + w.min(fw)]);
+                }
+            }
+        }
+    }
+}
+
 /// [`FrameFitter::fit`] for any pixel type, into `out`.
 fn fit_into<'a, T: Pixel>(
     layout: MaskLayout,
@@ -313,6 +343,33 @@ mod tests {
         let (out, _) = fit.fit_rgb(&rgb);
         assert_eq!(out.size(), (120, 90));
         assert_eq!(out.get(60, 10), [10, 20, 30]);
+    }
+
+    #[test]
+    fn unfit_takes_the_image_back_out_of_its_frame() {
+        let mut img = Gray::new(90, 90);
+        img.set(5, 7, 255);
+        for layout in [MaskLayout::Crop, MaskLayout::Squash] {
+            let mut fit = FrameFitter::new(layout, 4, 3);
+            let (frame, l) = fit.fit(&img);
+            assert_eq!(frame.size(), (120, 90));
+            let frame = frame.clone();
+            let mut back = Gray::default();
+            FrameFitter::unfit(&frame, l, (90, 90), &mut back);
+            assert_eq!(back.size(), (90, 90));
+            if layout == MaskLayout::Crop {
+                assert_eq!(back, img);
+            } else {
+                // A lone pixel blurs away when stretched and shrunk; a block survives.
+                let mut block = Gray::new(90, 90);
+                for y in 30..60 {
+                    block.row_mut(y)[30..60].fill(255);
+                }
+                let frame = fit.fit(&block).0.clone();
+                FrameFitter::unfit(&frame, l, (90, 90), &mut back);
+                assert_eq!(back, block);
+            }
+        }
     }
 
     #[test]

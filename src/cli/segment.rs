@@ -1,9 +1,12 @@
 //! `navcam segment IMAGE... --out DIR [--model M] [--truth MASK...]`: runs the floor segmenter on
 //! RGB images and writes each one's floor mask (255 floor, 0 other) at the image's own size as
 //! `DIR/<stem>.mask.png`. Prints one line per image (the mask's path and its floor fraction, and
-//! its IoU against a ground-truth mask given with `--truth`, in the same order).
+//! its IoU against a ground-truth mask given with `--truth`, in the same order). An image of
+//! another shape than the rig's frame is segmented inside the frame rebuilt around it
+//! (`--layout`, [`navcam::classify::layout`]).
 
 use anyhow::{Context, bail};
+use navcam::classify::layout::{FrameFitter, MaskLayout};
 use navcam::image::Gray;
 use navcam::imageio::{read_mask, read_rgb, write_gray};
 use navcam::segment::{DEFAULT_MODEL, Segmenter, floor_iou};
@@ -29,6 +32,12 @@ pub struct Args {
     /// Print one JSON object per image instead of text.
     #[arg(long)]
     json: bool,
+    /// How an image of another shape than the rig's 4:3 lies on its frame: auto (the frame's
+    /// aspect: the whole frame; any other: a centred crop), frame, crop or squash (see `navcam
+    /// eval --help`). The segmenter reads the rebuilt frame, at the scale it was trained on; the
+    /// mask written is still the image's own.
+    #[arg(long, default_value = "auto", value_parser = super::eval::parse_layout)]
+    layout: MaskLayout,
 }
 
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
@@ -43,7 +52,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     let mut seen = HashSet::new();
-    let mut mask = Gray::default();
+    let rig = navcam::rig::Rig::default();
+    let mut fitter = FrameFitter::new(args.layout, rig.width as usize, rig.height as usize);
+    let (mut frame_mask, mut mask) = (Gray::default(), Gray::default());
     for (i, path) in args.images.iter().enumerate() {
         let stem = path
             .file_stem()
@@ -54,8 +65,10 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             bail!("two input images share the name {stem}: their masks would overwrite each other");
         }
         let rgb = read_rgb(path)?;
-        seg.segment(&rgb, &mut mask)
+        let (frame, layout) = fitter.fit_rgb(&rgb);
+        seg.segment(frame, &mut frame_mask)
             .with_context(|| format!("segmenting {}", path.display()))?;
+        FrameFitter::unfit(&frame_mask, layout, rgb.size(), &mut mask);
         let out = args.out.join(format!("{stem}.mask.png"));
         write_gray(&out, &mask)?;
         let floor = mask.data().iter().filter(|&&v| v >= 128).count() as f64
@@ -81,7 +94,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         if args.json {
             println!(
                 "{}",
-                serde_json::json!({"image": path, "mask": out, "floor_fraction": floor, "iou": iou})
+                serde_json::json!({"image": path, "mask": out, "floor_fraction": floor, "iou": iou, "layout": layout.name()})
             );
         } else {
             let iou = iou.map(|v| format!("\tiou={v:.4}")).unwrap_or_default();
