@@ -12,7 +12,8 @@ standardised, full-batch Adam, weight decay, fixed seed), folding the standardis
 weights it writes. The data must be samples the classifier and segmenter were not trained on
 (their probabilities are over-confident on their own training data). `--check DIR` scores the
 fitted weights on other class folders (the same arithmetic as the Rust code; `navcam eval
---pipeline mask-fused` gives the product's figure).
+--pipeline mask-fused` gives the product's figure). `--layout L` passes `navcam eval --layout`
+on (masks or photographs of another shape than the rig's 4:3 frame; recorded in the JSON).
 """
 
 from __future__ import annotations
@@ -32,10 +33,12 @@ MIN_PROB = 1e-4
 FREE_CAP_M = 2.0
 
 
-def run_eval(navcam: str, data: Path, pipeline: str) -> dict[str, tuple[str, list[float]]]:
+def run_eval(navcam: str, data: Path, pipeline: str,
+             layout: str = "auto") -> dict[str, tuple[str, list[float]]]:
     """`navcam eval --verbose` per sample: id -> (predicted label, the numbers it printed)."""
     out = subprocess.run(
-        [navcam, "eval", "--data", str(data), "--pipeline", pipeline, "--verbose"],
+        [navcam, "eval", "--data", str(data), "--pipeline", pipeline, "--verbose",
+         "--layout", layout],
         check=True, capture_output=True, text=True,
     ).stdout
     rows = {}
@@ -56,9 +59,9 @@ def features(probs: np.ndarray, free: np.ndarray, geom: np.ndarray) -> np.ndarra
     return np.hstack([lp, np.clip(free, 0.0, FREE_CAP_M), np.eye(4)[geom]]).astype(np.float32)
 
 
-def load(navcam: str, data: Path, source: str):
+def load(navcam: str, data: Path, source: str, layout: str = "auto"):
     net, geo = SOURCES[source]
-    a, b = run_eval(navcam, data, net), run_eval(navcam, data, geo)
+    a, b = run_eval(navcam, data, net, layout), run_eval(navcam, data, geo, layout)
     ids = sorted(a)
     y = np.array([LABELS.index(i.split("/")[0]) for i in ids])
     probs = np.array([a[i][1][:4] for i in ids])
@@ -97,6 +100,9 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--steps", type=int, default=3000)
     ap.add_argument("--weight-decay", type=float, default=1e-3)
+    ap.add_argument("--layout", default="auto",
+                    help="how the masks and photographs lie on the rig's frame "
+                    "(navcam eval --layout: auto, frame, crop, squash)")
     args = ap.parse_args()
     out = {
         "about": "navcam's network + geometry fusion (src/classify/fusion.rs), "
@@ -105,9 +111,10 @@ def main() -> None:
         "seed": args.seed,
         "steps": args.steps,
         "weight_decay": args.weight_decay,
+        "layout": args.layout,
     }
     for source in SOURCES:
-        x, y, net, geom = load(args.navcam, args.data, source)
+        x, y, net, geom = load(args.navcam, args.data, source, args.layout)
         w, b = fit(x, y, args.seed, args.steps, args.weight_decay)
         fused = predict(w, b, x)
         scores = {
@@ -118,7 +125,7 @@ def main() -> None:
         }
         print(f"{source} on {args.data}: {scores}")
         for d in args.check:
-            xc, yc, netc, geomc = load(args.navcam, d, source)
+            xc, yc, netc, geomc = load(args.navcam, d, source, args.layout)
             print(f"  check {d}: network {(netc == yc).mean():.4f}, geometry "
                   f"{(geomc == yc).mean():.4f}, fused {(predict(w, b, xc) == yc).mean():.4f}")
         out[source] = {
