@@ -426,13 +426,14 @@ impl Seg {
         })
     }
 
-    /// Reads masks (here: the segmenter's of photographs) with `layout` ([`MaskLayout`]).
+    /// Reads photographs with `layout` ([`MaskLayout`]): one of another shape is fitted to the
+    /// rig's frame before the segmenter sees it.
     pub fn with_layout(mut self, layout: MaskLayout) -> Seg {
         self.fitter = product_fitter(layout);
         self
     }
 
-    /// The mask of the last sample (as the segmenter gave it, before [`MaskLayout`]).
+    /// The mask of the last sample: the segmenter's of the photograph fitted to the frame.
     pub fn mask(&self) -> &Gray {
         &self.mask
     }
