@@ -150,6 +150,20 @@ fn eval_fits_square_photographs_to_the_frame_before_segmenting() {
             .collect()
     };
     let whole = free(&data("segment"), "auto");
+    // The summary line names the layout asked for.
+    let mut cmd = common::navcam();
+    cmd.args([
+        "eval",
+        "--pipeline",
+        "seg-geom",
+        "--layout",
+        "crop",
+        "--data",
+    ])
+    .arg(dir.path());
+    let text = common::stdout_of(&mut cmd);
+    let last: serde_json::Value = serde_json::from_str(text.lines().last().unwrap()).unwrap();
+    assert_eq!(last["layout"], "crop", "{text}");
     assert_eq!(whole.len(), 8);
     let dist = |rows: &[(String, Vec<f64>)]| -> f64 {
         assert_eq!(rows.len(), 8);

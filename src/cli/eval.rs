@@ -149,7 +149,10 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             }
         }
     })?;
-    let summary = Summary::new(pipeline_kind.name(), &c);
+    let mut summary = Summary::new(pipeline_kind.name(), &c);
+    if pipeline_kind.reads_masks() {
+        summary.layout = Some(args.layout.name());
+    }
     let acc = c.accuracy().unwrap_or(0.0);
     println!("accuracy {:.2} % ({} samples)", acc * 100.0, c.n());
     for l in Label::ALL {

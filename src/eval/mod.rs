@@ -751,6 +751,9 @@ pub struct Summary {
     /// `confusion[true][predicted]`, classes in the order of `labels`.
     pub confusion: [[u64; NUM_CLASSES]; NUM_CLASSES],
     pub labels: [&'static str; NUM_CLASSES],
+    /// The [`MaskLayout`] asked for, for the pipelines that read masks or photographs.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub layout: Option<&'static str>,
 }
 
 impl Summary {
@@ -765,6 +768,7 @@ impl Summary {
                 .collect(),
             confusion: c.counts,
             labels: Label::ALL.map(|l| l.name()),
+            layout: None,
         }
     }
 }
