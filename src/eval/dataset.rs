@@ -95,13 +95,30 @@ pub fn read_class_folders(dir: &Path) -> Result<Vec<Sample>, EvalError> {
         dir: dir.to_owned(),
         source,
     };
+    if !dir.is_dir() {
+        return Err(EvalError::NoClassFolders {
+            dir: dir.to_owned(),
+        });
+    }
+    // Class folders match the label names in any case (`Left`, `left`, `LEFT`).
+    let mut folders: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map_err(io)?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.is_dir())
+        .collect();
+    folders.sort();
     let mut samples = Vec::new();
     let mut any_folder = false;
-    for label in Label::ALL {
-        let folder = dir.join(label.name());
-        if !folder.is_dir() {
-            continue;
-        }
+    for (label, folder) in Label::ALL.into_iter().flat_map(|label| {
+        folders
+            .iter()
+            .filter(move |p| {
+                p.file_name()
+                    .and_then(|n| n.to_str())
+                    .is_some_and(|n| n.eq_ignore_ascii_case(label.name()))
+            })
+            .map(move |p| (label, p.clone()))
+    }) {
         any_folder = true;
         let mut by_id: BTreeMap<String, Sample> = BTreeMap::new();
         for entry in std::fs::read_dir(&folder).map_err(io)? {
@@ -168,6 +185,23 @@ mod tests {
         assert!(s[1].left.is_none() && s[1].floor.is_some());
         assert_eq!(s[2].label, Label::Blocked);
         assert!(s[2].image.is_some() && s[2].floor.is_none());
+    }
+
+    #[test]
+    fn class_folders_match_in_any_case() {
+        let d = tempfile::tempdir().unwrap();
+        for f in [
+            "left/a.floor.png",
+            "STRAIGHT/b.floor.png",
+            "Forward/c.floor.png",
+        ] {
+            let p = d.path().join(f);
+            std::fs::create_dir_all(p.parent().unwrap()).unwrap();
+            std::fs::write(p, b"").unwrap();
+        }
+        let s = read_class_folders(d.path()).unwrap();
+        let got: Vec<(&str, Label)> = s.iter().map(|s| (s.id.as_str(), s.label)).collect();
+        assert_eq!(got, [("a", Label::Left), ("b", Label::Straight)]);
     }
 
     #[test]
