@@ -14,7 +14,7 @@ use navcam::nav::Label;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-/// Score a pipeline on labelled data (DIR/{Left,Straight,Right[,Blocked]}/).
+/// Score a pipeline on labelled data (DIR/{Left,Straight,Right[,Blocked]}/, folder names in any case).
 #[derive(clap::Args)]
 pub struct Args {
     /// The class-folder tree to score on.
