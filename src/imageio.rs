@@ -89,13 +89,15 @@ pub fn read_mask(path: &Path) -> Result<Gray, ImageIoError> {
 /// Scales a 0 / 1 class-index mask to 0 / 255 in place; returns whether it was one.
 pub fn scale_index_mask(mask: &mut Gray) -> bool {
     let d = mask.data_mut();
-    let ones = d.iter().filter(|&&v| v == 1).count();
-    if d.iter().all(|&v| v <= 1) && ones * 200 >= d.len() && ones > 0 {
-        d.iter_mut().for_each(|v| *v *= 255);
-        true
-    } else {
-        false
+    if d.iter().any(|&v| v > 1) {
+        return false;
     }
+    let ones = d.iter().filter(|&&v| v == 1).count();
+    let index_mask = ones > 0 && ones * 200 >= d.len();
+    if index_mask {
+        d.iter_mut().for_each(|v| *v *= 255);
+    }
+    index_mask
 }
 
 fn write_with(

@@ -106,27 +106,7 @@ fn eval_fits_square_photographs_to_the_frame_before_segmenting() {
     // reads off its mask come near the whole frame's; taken as a whole frame (`--layout
     // frame`) they do not.
     let dir = tempfile::tempdir().unwrap();
-    for class in ["Left", "Straight", "Right", "Blocked"] {
-        let out = dir.path().join(class);
-        std::fs::create_dir_all(&out).unwrap();
-        for e in std::fs::read_dir(data("segment").join(class))
-            .unwrap()
-            .flatten()
-        {
-            let name = e.file_name().to_string_lossy().into_owned();
-            if !name.ends_with(".left.png") {
-                continue;
-            }
-            let rgb = navcam::imageio::read_rgb(&e.path()).unwrap();
-            let (w, h) = rgb.size();
-            let x0 = (w - h) / 2;
-            let mut crop = navcam::image::Rgb::new(h, h);
-            for y in 0..h {
-                crop.row_mut(y).copy_from_slice(&rgb.row(y)[x0..x0 + h]);
-            }
-            navcam::imageio::write_rgb(&out.join(&name), &crop).unwrap();
-        }
-    }
+    square_crops(dir.path());
     let free = |data_dir: &std::path::Path, layout: &str| -> Vec<(String, Vec<f64>)> {
         let mut cmd = common::navcam();
         cmd.args([
@@ -192,36 +172,7 @@ fn segment_writes_square_photographs_masks_at_their_size_from_the_rebuilt_frame(
     // segment` (default `--layout auto`) segments each inside its rebuilt 4:3 frame and writes
     // the crop's part, at 240x240; its IoU beats segmenting the square as it is.
     let dir = tempfile::tempdir().unwrap();
-    let (mut images, mut truths) = (Vec::new(), Vec::new());
-    for class in ["Left", "Straight", "Right", "Blocked"] {
-        for e in std::fs::read_dir(data("segment").join(class))
-            .unwrap()
-            .flatten()
-        {
-            let name = e.file_name().to_string_lossy().into_owned();
-            let Some(stem) = name.strip_suffix(".left.png") else {
-                continue;
-            };
-            let rgb = navcam::imageio::read_rgb(&e.path()).unwrap();
-            let truth = read_gray(&e.path().with_file_name(format!("{stem}.floor.png"))).unwrap();
-            let (w, h) = rgb.size();
-            let x0 = (w - h) / 2;
-            let mut crop = navcam::image::Rgb::new(h, h);
-            let mut tcrop = navcam::image::Gray::new(h, h);
-            for y in 0..h {
-                crop.row_mut(y).copy_from_slice(&rgb.row(y)[x0..x0 + h]);
-                tcrop.row_mut(y).copy_from_slice(&truth.row(y)[x0..x0 + h]);
-            }
-            let (pi, pt) = (
-                dir.path().join(format!("{class}{stem}.png")),
-                dir.path().join(format!("{class}{stem}.truth.png")),
-            );
-            navcam::imageio::write_rgb(&pi, &crop).unwrap();
-            navcam::imageio::write_gray(&pt, &tcrop).unwrap();
-            images.push(pi);
-            truths.push(pt);
-        }
-    }
+    let (images, truths): (Vec<_>, Vec<_>) = square_crops(dir.path()).into_iter().unzip();
     assert_eq!(images.len(), 8);
     let mean_iou = |layout: &str| -> f64 {
         let out = dir.path().join(format!("masks-{layout}"));
@@ -250,4 +201,40 @@ fn segment_writes_square_photographs_masks_at_their_size_from_the_rebuilt_frame(
     eprintln!("mean IoU of 240x240 crops: fitted {fitted:.3}, as they are {as_is:.3}");
     assert!(fitted > as_is + 0.03, "{fitted} vs {as_is}");
     assert!(fitted > 0.85, "{fitted}");
+}
+
+/// Writes the 8 held-out frames (`tests/data/segment`) and their ground-truth masks as their
+/// centred squares into class folders under `out` (`out/CLASS/ID.left.png`, `ID.floor.png`);
+/// returns the (image, mask) paths.
+fn square_crops(out: &std::path::Path) -> Vec<(std::path::PathBuf, std::path::PathBuf)> {
+    fn centre_square<T: Copy + Default>(img: &navcam::image::Image<T>) -> navcam::image::Image<T> {
+        let (w, h) = img.size();
+        let x0 = (w - h) / 2;
+        let mut sq = navcam::image::Image::new(h, h);
+        for y in 0..h {
+            sq.row_mut(y).copy_from_slice(&img.row(y)[x0..x0 + h]);
+        }
+        sq
+    }
+    let mut pairs = Vec::new();
+    for class in ["Left", "Straight", "Right", "Blocked"] {
+        let dir = out.join(class);
+        std::fs::create_dir_all(&dir).unwrap();
+        for e in std::fs::read_dir(data("segment").join(class))
+            .unwrap()
+            .flatten()
+        {
+            let name = e.file_name().to_string_lossy().into_owned();
+            let Some(stem) = name.strip_suffix(".left.png") else {
+                continue;
+            };
+            let rgb = navcam::imageio::read_rgb(&e.path()).unwrap();
+            let truth = read_gray(&e.path().with_file_name(format!("{stem}.floor.png"))).unwrap();
+            let (pi, pt) = (dir.join(&name), dir.join(format!("{stem}.floor.png")));
+            navcam::imageio::write_rgb(&pi, &centre_square(&rgb)).unwrap();
+            navcam::imageio::write_gray(&pt, &centre_square(&truth)).unwrap();
+            pairs.push((pi, pt));
+        }
+    }
+    pairs
 }

@@ -26,12 +26,14 @@
 //! allocate (a mask read as the frame is passed through, not copied).
 
 use crate::image::{Gray, Image, Rgb};
+use crate::rig::Rig;
 
 /// Largest relative difference of aspect ratios for [`MaskLayout::Auto`] to take a mask as the
 /// whole frame (2 %: 101x76 and 135x101 are 4:3; 101x101 is not).
 pub const ASPECT_TOLERANCE: f64 = 0.02;
 
-/// How a mask's pixels map onto the rig's frame (`--layout` of `navcam eval` and `classify`).
+/// How a mask's pixels map onto the rig's frame (`--layout` of `navcam eval`, `classify` and
+/// `segment`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum MaskLayout {
     /// The frame's aspect: the whole frame; any other: a crop.
@@ -77,6 +79,16 @@ impl MaskLayout {
     }
 }
 
+impl std::str::FromStr for MaskLayout {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        MaskLayout::from_name(s).ok_or_else(|| {
+            let names: Vec<&str> = MaskLayout::ALL.iter().map(|l| l.name()).collect();
+            format!("unknown layout {s:?}; expected one of {}", names.join(", "))
+        })
+    }
+}
+
 impl std::fmt::Display for MaskLayout {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str(self.name())
@@ -100,29 +112,28 @@ fn frame_size(size: (usize, usize), frame: (usize, usize)) -> (usize, usize) {
     }
 }
 
-/// A pixel [`FrameFitter`] can stretch: bilinear mixing, rounded to nearest.
+/// A pixel [`FrameFitter`] can stretch: its channels as numbers (unused ones 0) and back,
+/// rounded to nearest.
 pub trait Pixel: Copy + Default {
-    /// `a * (1 - t) + b * t` (not yet rounded: `mix` of two mixes rounds once).
-    fn lerp(a: Self, b: Self, t: f64) -> [f64; 3];
-    /// `a * (1 - t) + b * t` of two [`Pixel::lerp`] results, rounded into a pixel.
-    fn mix(a: [f64; 3], b: [f64; 3], t: f64) -> Self;
+    fn channels(self) -> [f64; 3];
+    fn from_channels(c: [f64; 3]) -> Self;
 }
 
 impl Pixel for u8 {
-    fn lerp(a: u8, b: u8, t: f64) -> [f64; 3] {
-        [a as f64 * (1.0 - t) + b as f64 * t, 0.0, 0.0]
+    fn channels(self) -> [f64; 3] {
+        [self as f64, 0.0, 0.0]
     }
-    fn mix(a: [f64; 3], b: [f64; 3], t: f64) -> u8 {
-        (a[0] * (1.0 - t) + b[0] * t).round() as u8
+    fn from_channels(c: [f64; 3]) -> u8 {
+        c[0].round() as u8
     }
 }
 
 impl Pixel for [u8; 3] {
-    fn lerp(a: [u8; 3], b: [u8; 3], t: f64) -> [f64; 3] {
-        std::array::from_fn(|c| a[c] as f64 * (1.0 - t) + b[c] as f64 * t)
+    fn channels(self) -> [f64; 3] {
+        self.map(|v| v as f64)
     }
-    fn mix(a: [f64; 3], b: [f64; 3], t: f64) -> [u8; 3] {
-        std::array::from_fn(|c| (a[c] * (1.0 - t) + b[c] * t).round() as u8)
+    fn from_channels(c: [f64; 3]) -> [u8; 3] {
+        c.map(|v| v.round() as u8)
     }
 }
 
@@ -148,8 +159,9 @@ impl FrameFitter {
         }
     }
 
-    pub fn layout(&self) -> MaskLayout {
-        self.layout
+    /// A fitter for `rig`'s frame.
+    pub fn for_rig(layout: MaskLayout, rig: &Rig) -> FrameFitter {
+        FrameFitter::new(layout, rig.width as usize, rig.height as usize)
     }
 
     /// The frame `mask` shows (`mask` itself when it is read as the frame, else the fitter's
@@ -163,9 +175,7 @@ impl FrameFitter {
     pub fn fit_rgb<'a>(&'a mut self, image: &'a Rgb) -> (&'a Rgb, MaskLayout) {
         fit_into(self.layout, self.frame, image, &mut self.out_rgb)
     }
-}
 
-impl FrameFitter {
     /// The inverse of [`FrameFitter::fit`] for a mask of the frame an image of `size` was
     /// fitted to (with `layout`, as `fit` returned it): the part of `frame_mask` over the image
     /// (a crop's region; a squashed frame resized back, thresholded at 128), into `out`.
@@ -184,11 +194,13 @@ impl FrameFitter {
                     .for_each(|v| *v = if *v >= 128 { 255 } else { 0 });
             }
             _ => {
+                // A crop: the frame holds the image in its middle.
                 let (fw, fh) = frame_mask.size();
-                let (x0, y0) = ((fw - w.min(fw)) / 2, (fh - h.min(fh)) / 2);
+                let (x0, y0) = (fw.saturating_sub(w) / 2, fh.saturating_sub(h) / 2);
                 for y in 0..h.min(fh) {
-                    out.row_mut(y)[..w.min(fw)]
-                        .copy_from_slice(&frame_mask.row(y0 + y)[x0..x0 + w.min(fw)]);
+                    let row = &frame_mask.row(y0 + y)[x0..];
+                    let n = w.min(row.len());
+                    out.row_mut(y)[..n].copy_from_slice(&row[..n]);
                 }
             }
         }
@@ -249,8 +261,16 @@ fn stretch<T: Pixel>(src: &Image<T>, dst: &mut Image<T>) {
         let (a, b) = (src.row(y0), src.row(y1));
         for x in 0..dw {
             let (x0, x1, fx) = coord(x, w, dw);
-            let (top, bottom) = (T::lerp(a[x0], a[x1], fx), T::lerp(b[x0], b[x1], fx));
-            dst.set(x, y, T::mix(top, bottom, fy));
+            let (p, q, r, t) = (
+                a[x0].channels(),
+                a[x1].channels(),
+                b[x0].channels(),
+                b[x1].channels(),
+            );
+            let v = std::array::from_fn(|c| {
+                (p[c] * (1.0 - fx) + q[c] * fx) * (1.0 - fy) + (r[c] * (1.0 - fx) + t[c] * fx) * fy
+            });
+            dst.set(x, y, T::from_channels(v));
         }
     }
 }

@@ -36,7 +36,7 @@ pub struct Args {
     fusion: PathBuf,
     /// How the masks lie on the rig's 4:3 frame: auto (the frame's aspect: the whole frame;
     /// any other: a centred crop), frame, crop or squash (see `navcam eval --help`).
-    #[arg(long, default_value = "auto", value_parser = super::eval::parse_layout)]
+    #[arg(long, default_value = "auto")]
     layout: MaskLayout,
 }
 
@@ -58,8 +58,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     } else {
         None
     };
-    let rig = navcam::rig::Rig::default();
-    let mut fitter = FrameFitter::new(args.layout, rig.width as usize, rig.height as usize);
+    let mut fitter = FrameFitter::for_rig(args.layout, &navcam::rig::Rig::default());
     for path in &args.images {
         let raw = read_mask(path)?;
         let (mask, layout) = fitter.fit(&raw);

@@ -51,7 +51,7 @@ pub struct Args {
     /// centred crop with square pixels, such as the thesis's 101x101 squares: the frame is rebuilt
     /// around it, its edges carried out) or `squash` (the whole frame resized to another aspect:
     /// stretched back). For the mask and segmenter pipelines.
-    #[arg(long, default_value = "auto", value_parser = parse_layout)]
+    #[arg(long, default_value = "auto")]
     layout: MaskLayout,
     /// Write the confusion matrix as a PNG here.
     #[arg(long)]
@@ -59,13 +59,6 @@ pub struct Args {
     /// Print every sample's prediction.
     #[arg(long)]
     verbose: bool,
-}
-
-pub(crate) fn parse_layout(s: &str) -> Result<MaskLayout, String> {
-    MaskLayout::from_name(s).ok_or_else(|| {
-        let names: Vec<&str> = MaskLayout::ALL.iter().map(|l| l.name()).collect();
-        format!("unknown layout {s:?}; expected one of {}", names.join(", "))
-    })
 }
 
 fn parse_pipeline(s: &str) -> Result<PipelineKind, String> {
@@ -126,6 +119,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         fusion: args.fusion.clone(),
         layout: args.layout,
     };
+    // The layout matters (and is reported) only for pipelines that read masks or photographs.
+    let layout = pipeline_kind.reads_masks().then_some(args.layout);
     let mut pipeline = eval::build(pipeline_kind, &config)
         .with_context(|| format!("building pipeline {pipeline_kind}"))?;
     eprintln!(
@@ -134,11 +129,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         args.data.display(),
         pipeline_kind,
         pipeline_kind.describe(),
-        if pipeline_kind.reads_masks() {
-            format!(", mask layout {}", args.layout)
-        } else {
-            String::new()
-        }
+        layout
+            .map(|l| format!(", mask layout {l}"))
+            .unwrap_or_default()
     );
     let verbose = args.verbose;
     let c = eval::evaluate(pipeline.as_mut(), &samples, |s, p, predicted, why| {
@@ -150,9 +143,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         }
     })?;
     let mut summary = Summary::new(pipeline_kind.name(), &c);
-    if pipeline_kind.reads_masks() {
-        summary.layout = Some(args.layout.name());
-    }
+    summary.layout = layout.map(MaskLayout::name);
     let acc = c.accuracy().unwrap_or(0.0);
     println!("accuracy {:.2} % ({} samples)", acc * 100.0, c.n());
     for l in Label::ALL {

@@ -36,7 +36,7 @@ pub struct Args {
     /// aspect: the whole frame; any other: a centred crop), frame, crop or squash (see `navcam
     /// eval --help`). The segmenter reads the rebuilt frame, at the scale it was trained on; the
     /// mask written is still the image's own.
-    #[arg(long, default_value = "auto", value_parser = super::eval::parse_layout)]
+    #[arg(long, default_value = "auto")]
     layout: MaskLayout,
 }
 
@@ -52,8 +52,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     let mut seen = HashSet::new();
-    let rig = navcam::rig::Rig::default();
-    let mut fitter = FrameFitter::new(args.layout, rig.width as usize, rig.height as usize);
+    let mut fitter = FrameFitter::for_rig(args.layout, &navcam::rig::Rig::default());
     let (mut frame_mask, mut mask) = (Gray::default(), Gray::default());
     for (i, path) in args.images.iter().enumerate() {
         let stem = path

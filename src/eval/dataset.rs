@@ -95,31 +95,29 @@ pub fn read_class_folders(dir: &Path) -> Result<Vec<Sample>, EvalError> {
         dir: dir.to_owned(),
         source,
     };
+    let no_folders = || EvalError::NoClassFolders {
+        dir: dir.to_owned(),
+    };
     if !dir.is_dir() {
-        return Err(EvalError::NoClassFolders {
-            dir: dir.to_owned(),
-        });
+        return Err(no_folders());
     }
-    // Class folders match the label names in any case (`Left`, `left`, `LEFT`).
-    let mut folders: Vec<PathBuf> = std::fs::read_dir(dir)
+    // Class folders match the label names in any case (`Left`, `left`, `LEFT`); in label
+    // order, then by path.
+    let mut folders: Vec<(Label, PathBuf)> = std::fs::read_dir(dir)
         .map_err(io)?
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| p.is_dir())
+        .filter_map(|p| {
+            let label = p.file_name()?.to_str()?.parse::<Label>().ok()?;
+            Some((label, p))
+        })
         .collect();
-    folders.sort();
+    if folders.is_empty() {
+        return Err(no_folders());
+    }
+    folders.sort_by(|a, b| (a.0.index(), &a.1).cmp(&(b.0.index(), &b.1)));
     let mut samples = Vec::new();
-    let mut any_folder = false;
-    for (label, folder) in Label::ALL.into_iter().flat_map(|label| {
-        folders
-            .iter()
-            .filter(move |p| {
-                p.file_name()
-                    .and_then(|n| n.to_str())
-                    .is_some_and(|n| n.eq_ignore_ascii_case(label.name()))
-            })
-            .map(move |p| (label, p.clone()))
-    }) {
-        any_folder = true;
+    for (label, folder) in folders {
         let mut by_id: BTreeMap<String, Sample> = BTreeMap::new();
         for entry in std::fs::read_dir(&folder).map_err(io)? {
             let path = entry.map_err(io)?.path();
@@ -142,11 +140,6 @@ pub fn read_class_folders(dir: &Path) -> Result<Vec<Sample>, EvalError> {
             *slot = Some(path);
         }
         samples.extend(by_id.into_values());
-    }
-    if !any_folder {
-        return Err(EvalError::NoClassFolders {
-            dir: dir.to_owned(),
-        });
     }
     if samples.is_empty() {
         return Err(EvalError::NoSamples {

@@ -292,11 +292,13 @@ pub fn build(kind: PipelineKind, config: &PipelineConfig) -> Result<Box<dyn Pipe
             Box::new(crate::agent::policy::AgentPipeline::new(perceiver, decider))
         }
         PipelineKind::MaskGt => {
-            Box::new(MaskGt::new(&config.classifier_model)?.with_layout(config.layout))
+            Box::new(Network::new(None, &config.classifier_model, config.layout)?)
         }
-        PipelineKind::Seg => Box::new(
-            Seg::new(&config.segmenter_model, &config.classifier_model)?.with_layout(config.layout),
-        ),
+        PipelineKind::Seg => Box::new(Network::new(
+            Some(Segmenter::load(&config.segmenter_model)?),
+            &config.classifier_model,
+            config.layout,
+        )?),
         PipelineKind::MaskGeom => Box::new(Geom::new(None, config.layout)),
         PipelineKind::SegGeom => Box::new(Geom::new(
             Some(Segmenter::load(&config.segmenter_model)?),
@@ -406,52 +408,40 @@ impl EvalError {
     }
 }
 
-/// `seg`: the floor segmenter on the sample's left image, then the classifier on the mask.
-pub struct Seg {
-    segmenter: Segmenter,
+/// `mask-gt` (the ground-truth mask) and `seg` (the segmenter's mask of the left image): the
+/// classifier alone on the mask.
+pub struct Network {
+    masks: MaskReader,
     classifier: Classifier,
-    mask: Gray,
-    fitter: FrameFitter,
 }
 
-impl Seg {
-    /// Loads both models (the segmenter first, so a missing classifier is reported after the
-    /// segmenter has been checked).
-    pub fn new(segmenter: &Path, classifier: &Path) -> Result<Seg, EvalError> {
-        Ok(Seg {
-            segmenter: Segmenter::load(segmenter)?,
+impl Network {
+    /// `mask-gt` without a segmenter, `seg` with one (loaded by the caller first, so a missing
+    /// classifier is reported after the segmenter has been checked); masks read with `layout`.
+    pub fn new(
+        segmenter: Option<Segmenter>,
+        classifier: &Path,
+        layout: MaskLayout,
+    ) -> Result<Network, EvalError> {
+        Ok(Network {
+            masks: MaskReader::new(segmenter, layout),
             classifier: Classifier::load(classifier)?,
-            mask: Gray::default(),
-            fitter: product_fitter(MaskLayout::Auto),
         })
     }
-
-    /// Reads photographs with `layout` ([`MaskLayout`]): one of another shape is fitted to the
-    /// rig's frame before the segmenter sees it.
-    pub fn with_layout(mut self, layout: MaskLayout) -> Seg {
-        self.fitter = product_fitter(layout);
-        self
-    }
-
-    /// The mask of the last sample: the segmenter's of the photograph fitted to the frame.
-    pub fn mask(&self) -> &Gray {
-        &self.mask
-    }
 }
 
-impl Pipeline for Seg {
+impl Pipeline for Network {
     fn name(&self) -> &'static str {
-        PipelineKind::Seg.name()
+        match self.masks.segmenter {
+            Some(_) => PipelineKind::Seg.name(),
+            None => PipelineKind::MaskGt.name(),
+        }
     }
 
     fn predict(&mut self, sample: &Sample) -> Result<Probabilities, EvalError> {
-        let path = sample
-            .left_image()
-            .ok_or_else(|| EvalError::missing(sample, "left image (*.left.png)", "seg"))?;
-        let rgb = read_rgb(path)?;
-        let (rgb, _) = self.fitter.fit_rgb(&rgb);
-        self.segmenter.segment(rgb, &mut self.mask)?;
-        Ok(self.classifier.classify(&self.mask)?)
+        let name = self.name();
+        let mask = self.masks.read(sample, name)?;
+        Ok(self.classifier.classify(mask)?)
     }
 }
 
@@ -560,19 +550,13 @@ fn product_geometry() -> MaskGeometry {
     MaskGeometry::new(&crate::rig::Rig::default(), GeometryParams::default())
 }
 
-/// A [`FrameFitter`] for `layout` on the product rig's frame.
-fn product_fitter(layout: MaskLayout) -> FrameFitter {
-    let rig = crate::rig::Rig::default();
-    FrameFitter::new(layout, rig.width as usize, rig.height as usize)
-}
-
 /// Free distances as `--verbose` prints them: `f(-30..30 deg) = [a, b, ...] m`.
 fn free_text(free: &FreeSpace) -> String {
     let f: Vec<String> = free.iter().map(|v| format!("{v:.2}")).collect();
     format!("f(-30..30 deg) = [{}] m", f.join(", "))
 }
 
-/// Where the geometry and fused pipelines get their masks: the ground-truth mask, or with a
+/// Where the mask and segmenter pipelines get their masks: the ground-truth mask, or with a
 /// segmenter its mask of the left image (the photograph fitted to the frame first), either
 /// read as the rig's whole frame ([`MaskLayout`]).
 struct MaskReader {
@@ -585,7 +569,7 @@ impl MaskReader {
     fn new(segmenter: Option<Segmenter>, layout: MaskLayout) -> MaskReader {
         MaskReader {
             segmenter,
-            fitter: product_fitter(layout),
+            fitter: FrameFitter::for_rig(layout, &crate::rig::Rig::default()),
             mask: Gray::default(),
         }
     }
@@ -627,44 +611,6 @@ fn read_mask(sample: &Sample, pipeline: &'static str) -> Result<Gray, EvalError>
         });
     }
     Ok(mask)
-}
-
-/// `mask-gt`: the classifier on the sample's ground-truth floor mask.
-pub struct MaskGt {
-    classifier: Classifier,
-    fitter: FrameFitter,
-}
-
-impl MaskGt {
-    pub fn new(model: &Path) -> Result<MaskGt, EvalError> {
-        Ok(MaskGt {
-            classifier: Classifier::load(model)?,
-            fitter: product_fitter(MaskLayout::Auto),
-        })
-    }
-
-    /// Reads masks with `layout` ([`MaskLayout`]).
-    pub fn with_layout(mut self, layout: MaskLayout) -> MaskGt {
-        self.fitter = product_fitter(layout);
-        self
-    }
-
-    /// Classifies a mask already in memory (read with the pipeline's [`MaskLayout`]).
-    pub fn classify(&mut self, mask: &Gray) -> Result<Probabilities, EvalError> {
-        let (mask, _) = self.fitter.fit(mask);
-        Ok(self.classifier.classify(mask)?)
-    }
-}
-
-impl Pipeline for MaskGt {
-    fn name(&self) -> &'static str {
-        PipelineKind::MaskGt.name()
-    }
-
-    fn predict(&mut self, sample: &Sample) -> Result<Probabilities, EvalError> {
-        let mask = read_mask(sample, "mask-gt")?;
-        self.classify(&mask)
-    }
 }
 
 /// A confusion matrix: `counts[true][predicted]`, classes in the order of [`Label::ALL`].

@@ -470,9 +470,8 @@ impl FreeSpaceEstimator {
             // obstacle may reach anywhere into the blind zone.
             // So may the hidden part of one that runs off the bottom in a neighbouring
             // corridor: 10 deg apart, neighbours overlap across the whole blind zone.
-            let neighbour_off_bottom = (i > 0 && self.bottom[i - 1] >= p.min_points)
-                || (i + 1 < 7 && self.bottom[i + 1] >= p.min_points);
-            if off_bottom || neighbour_off_bottom {
+            let near = i.saturating_sub(1)..(i + 2).min(7);
+            if self.bottom[near].iter().any(|&n| n >= p.min_points) {
                 stop = 0.0;
             }
             // Obstacle points summed over `owin` bins from b: where that is enough, the stop is
