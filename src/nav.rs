@@ -99,6 +99,81 @@ impl FromStr for Label {
     }
 }
 
+/// A set of labels: the classes a data set scores (the thesis's data has no Blocked; `navcam
+/// eval --classes`). Written as names joined by commas (`Left,Straight,Right`, any case) or
+/// `all`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct LabelSet(u8);
+
+impl LabelSet {
+    /// All four labels.
+    pub const ALL: LabelSet = LabelSet(0b1111);
+    /// Left, Straight and Right: the thesis's three classes.
+    pub const DIRECTIONS: LabelSet = LabelSet(0b0111);
+
+    /// The set of `labels`.
+    pub fn of(labels: impl IntoIterator<Item = Label>) -> LabelSet {
+        LabelSet(labels.into_iter().fold(0, |m, l| m | 1 << l.index()))
+    }
+
+    pub fn contains(self, l: Label) -> bool {
+        self.0 & 1 << l.index() != 0
+    }
+
+    pub fn is_empty(self) -> bool {
+        self.0 == 0
+    }
+
+    /// The labels of the set, in [`Label::ALL`] order.
+    pub fn labels(self) -> impl Iterator<Item = Label> {
+        Label::ALL.into_iter().filter(move |&l| self.contains(l))
+    }
+
+    /// The most probable label of the set under `p` (class probabilities in [`Label::ALL`]
+    /// order; ties go to the earlier class). `p` giving the set no probability at all (a hard
+    /// decision outside it, such as the agent's Stop) keeps its own most probable label.
+    pub fn top(self, p: &[f32; 4]) -> Label {
+        let best = |allowed: LabelSet| {
+            allowed.labels().fold(None, |b: Option<Label>, l| match b {
+                Some(b) if p[b.index()] >= p[l.index()] => Some(b),
+                _ => Some(l),
+            })
+        };
+        match best(self) {
+            Some(l) if p[l.index()] > 0.0 => l,
+            _ => best(LabelSet::ALL).unwrap_or(Label::Left),
+        }
+    }
+}
+
+impl fmt::Display for LabelSet {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        if *self == LabelSet::ALL {
+            return f.write_str("all");
+        }
+        let names: Vec<_> = self.labels().map(Label::name).collect();
+        f.write_str(&names.join(","))
+    }
+}
+
+impl FromStr for LabelSet {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        if s.trim().eq_ignore_ascii_case("all") {
+            return Ok(LabelSet::ALL);
+        }
+        let set = s
+            .split(',')
+            .map(|part| part.trim().parse::<Label>())
+            .collect::<Result<Vec<_>, _>>()
+            .map(LabelSet::of)?;
+        if set.is_empty() {
+            return Err(format!("no labels in {s:?}"));
+        }
+        Ok(set)
+    }
+}
+
 /// The label rule: Straight if `f(0) >= 1.5 m`; Blocked if every `f < 1.0 m`
 /// ([`BLOCKED_MAX_M`]); otherwise the non-zero heading with the largest `f` (ties go to the
 /// smaller `|theta|`, then to the left), which is Left for `theta > 0` and Right for `theta < 0`.
@@ -185,6 +260,29 @@ impl MoveCmd {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn label_sets_parse_print_and_pick_the_top_allowed_label() {
+        let three: LabelSet = "left, STRAIGHT,Right".parse().unwrap();
+        assert_eq!(three, LabelSet::DIRECTIONS);
+        assert_eq!(three.to_string(), "Left,Straight,Right");
+        assert_eq!("All".parse::<LabelSet>(), Ok(LabelSet::ALL));
+        assert_eq!(LabelSet::ALL.to_string(), "all");
+        assert!("Left,Up".parse::<LabelSet>().unwrap_err().contains("Up"));
+        assert!("".parse::<LabelSet>().is_err());
+        // Blocked most probable, but not among the classes scored: the next best.
+        let p = [0.1, 0.3, 0.2, 0.4];
+        assert_eq!(LabelSet::ALL.top(&p), Label::Blocked);
+        assert_eq!(three.top(&p), Label::Straight);
+        assert_eq!(
+            LabelSet::of([Label::Left, Label::Right]).top(&p),
+            Label::Right
+        );
+        // Ties go to the earlier class, as `classify::top_label`.
+        assert_eq!(three.top(&[0.3, 0.3, 0.3, 0.1]), Label::Left);
+        // A hard Stop (all probability on Blocked) stays Blocked.
+        assert_eq!(three.top(&[0.0, 0.0, 0.0, 1.0]), Label::Blocked);
+    }
 
     #[test]
     fn straight_when_ahead_is_clear() {

@@ -637,3 +637,218 @@ fn classify_reads_class_index_masks_like_black_and_white_ones() {
     };
     assert_eq!(label_and_probs(&index), label_and_probs(&src));
 }
+
+/// Writes the held-out simulator masks as the thesis stored its data: plain PNGs in class
+/// folders, floor black and the rest white (its figure 4.14). Returns the number written.
+fn write_floor_black_copy(dir: &std::path::Path) -> usize {
+    let mut n = 0;
+    for label in ["Left", "Straight", "Right", "Blocked"] {
+        std::fs::create_dir(dir.join(label)).unwrap();
+        for e in std::fs::read_dir(data("classify/sim").join(label))
+            .unwrap()
+            .flatten()
+        {
+            let mut m = navcam::imageio::read_gray(&e.path()).unwrap();
+            m.data_mut().iter_mut().for_each(|v| *v = 255 - *v);
+            let name = e
+                .file_name()
+                .to_string_lossy()
+                .replace(".floor.png", ".png");
+            navcam::imageio::write_gray(&dir.join(label).join(name), &m).unwrap();
+            n += 1;
+        }
+    }
+    n
+}
+
+#[test]
+fn eval_and_classify_read_the_thesis_floor_black_masks_as_navcams() {
+    let sim = data("classify/sim");
+    let sim = sim.to_str().unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let n = write_floor_black_copy(dir.path());
+    let black = dir.path().to_str().unwrap();
+    for pipeline in ["mask-fused", "mask-geom", "mask-gt"] {
+        let want = navcam(&["eval", "--data", sim, "--pipeline", pipeline]);
+        let (want, err) = eval_json(&want);
+        assert!(
+            err.contains("floor white in the masks (12 of 12 masks say so)"),
+            "{err}"
+        );
+        assert_eq!(want["floor"], "white");
+        // Told by the masks themselves, and as asked: the same confusion as navcam's masks.
+        let (got, err) = eval_json(&navcam(&["eval", "--data", black, "--pipeline", pipeline]));
+        assert!(
+            err.contains("floor black in the masks (12 of 12 masks say so)"),
+            "{err}"
+        );
+        assert_eq!(got["n"], n as u64);
+        assert_eq!(got["floor"], "black");
+        assert_eq!(got["confusion"], want["confusion"], "{pipeline}");
+        let asked = navcam(&[
+            "eval",
+            "--data",
+            black,
+            "--pipeline",
+            pipeline,
+            "--floor",
+            "BLACK",
+        ]);
+        let (asked, err) = eval_json(&asked);
+        assert!(err.contains("floor black in the masks (as asked)"), "{err}");
+        assert_eq!(asked["confusion"], want["confusion"], "{pipeline}");
+        // Read the wrong way round, the negatives score far worse: the option matters.
+        let (wrong, _) = eval_json(&navcam(&[
+            "eval",
+            "--data",
+            black,
+            "--pipeline",
+            pipeline,
+            "--floor",
+            "white",
+        ]));
+        let (right, wrong) = (
+            want["accuracy"].as_f64().unwrap(),
+            wrong["accuracy"].as_f64().unwrap(),
+        );
+        assert!(wrong + 0.3 < right, "{pipeline}: {wrong} vs {right}");
+    }
+    // An unknown polarity is refused by name.
+    let err = failing(&["eval", "--data", black, "--floor", "grey"]);
+    assert!(err.contains("grey") && err.contains("thesis"), "{err}");
+
+    // classify: each mask told by itself, with the same label and probabilities.
+    let mut originals = Vec::new();
+    let mut negatives = Vec::new();
+    for label in ["Left", "Straight", "Right", "Blocked"] {
+        let mut names: Vec<_> = std::fs::read_dir(data("classify/sim").join(label))
+            .unwrap()
+            .flatten()
+            .map(|e| e.file_name().to_string_lossy().into_owned())
+            .collect();
+        names.sort();
+        for name in names {
+            originals.push(format!("{sim}/{label}/{name}"));
+            negatives.push(format!(
+                "{black}/{label}/{}",
+                name.replace(".floor.png", ".png")
+            ));
+        }
+    }
+    let run = |images: &[String], extra: &[&str]| -> Vec<serde_json::Value> {
+        let mut cmd = common::navcam();
+        cmd.args(["classify", "--fused", "--json"])
+            .args(extra)
+            .args(images);
+        common::stdout_of(&mut cmd)
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect()
+    };
+    let want = run(&originals, &[]);
+    let got = run(&negatives, &[]);
+    assert_eq!(want.len(), 12);
+    for (w, g) in want.iter().zip(&got) {
+        assert_eq!(
+            (&w["floor"], &g["floor"]),
+            (&"white".into(), &"black".into())
+        );
+        assert_eq!(w["label"], g["label"]);
+        assert_eq!(w["probabilities"], g["probabilities"]);
+    }
+    let forced = run(&negatives, &["--floor", "white"]);
+    assert!(forced.iter().all(|v| v["floor"] == "white"));
+    let differ = forced
+        .iter()
+        .zip(&want)
+        .filter(|(f, w)| f["label"] != w["label"])
+        .count();
+    assert!(
+        differ >= 6,
+        "only {differ} of 12 labels changed when read as negatives"
+    );
+}
+
+#[test]
+fn eval_scores_data_without_blocked_on_the_three_directions() {
+    // The held-out masks without their Blocked folder, as the thesis's three-class data: the
+    // classes default to Left, Straight, Right, nothing is predicted Blocked, and each sample's
+    // prediction is the one of the four-class run unless that was Blocked.
+    let dir = tempfile::tempdir().unwrap();
+    for label in ["Left", "Straight", "Right"] {
+        std::fs::create_dir(dir.path().join(label)).unwrap();
+        for e in std::fs::read_dir(data("classify/sim").join(label))
+            .unwrap()
+            .flatten()
+        {
+            std::fs::copy(e.path(), dir.path().join(label).join(e.file_name())).unwrap();
+        }
+    }
+    let three = dir.path().to_str().unwrap();
+    let predictions = |extra: &[&str]| -> (serde_json::Value, String, Vec<String>) {
+        let mut args = vec![
+            "eval",
+            "--data",
+            three,
+            "--pipeline",
+            "mask-gt",
+            "--verbose",
+        ];
+        args.extend_from_slice(extra);
+        let out = navcam(&args);
+        let (summary, err) = eval_json(&out);
+        let text = String::from_utf8_lossy(&out.stdout).into_owned();
+        let rows = text
+            .lines()
+            .filter(|l| l.contains('\t'))
+            .map(|l| l.split('\t').nth(1).unwrap().to_owned())
+            .collect();
+        (summary, err, rows)
+    };
+    let (auto, err, auto_rows) = predictions(&[]);
+    assert!(
+        err.contains("classes Left,Straight,Right (no Blocked samples)"),
+        "{err}"
+    );
+    assert_eq!(auto["classes"], "Left,Straight,Right");
+    let (all, err, all_rows) = predictions(&["--classes", "all"]);
+    assert!(err.contains("classes all (as asked)"), "{err}");
+    assert_eq!(all["classes"], "all");
+    assert_eq!(auto_rows.len(), 7);
+    assert!(auto_rows.iter().all(|l| l != "Blocked"), "{auto_rows:?}");
+    for (a, b) in auto_rows.iter().zip(&all_rows) {
+        assert!(a == b || b == "Blocked", "{a} vs {b}");
+    }
+    let blocked_column = |v: &serde_json::Value| -> u64 {
+        (0..4).map(|t| v["confusion"][t][3].as_u64().unwrap()).sum()
+    };
+    assert_eq!(blocked_column(&auto), 0);
+    assert!(auto["accuracy"].as_f64() >= all["accuracy"].as_f64());
+    // Asked for classes the data goes beyond, eval names the sample outside them.
+    let sim = data("classify/sim");
+    let err = failing(&[
+        "eval",
+        "--data",
+        sim.to_str().unwrap(),
+        "--pipeline",
+        "mask-gt",
+        "--classes",
+        "left,straight,right",
+    ]);
+    assert!(
+        err.contains("labelled Blocked") && err.contains("Left,Straight,Right"),
+        "{err}"
+    );
+    // classify chooses its label among the classes asked for, the probabilities unchanged.
+    let wall = data("classify/sim/Blocked/0001.floor.png");
+    let run = |classes: &str| -> serde_json::Value {
+        let mut cmd = common::navcam();
+        cmd.args(["classify", "--json", "--classes", classes])
+            .arg(&wall);
+        serde_json::from_str(common::stdout_of(&mut cmd).trim()).unwrap()
+    };
+    let (four, three) = (run("all"), run("Left,Straight,Right"));
+    assert_eq!(four["label"], "Blocked");
+    assert_ne!(three["label"], "Blocked");
+    assert_eq!(four["probabilities"], three["probabilities"]);
+}

@@ -35,6 +35,32 @@ fn segment_writes_masks_at_the_image_size_and_scores_them() {
     let v: serde_json::Value = serde_json::from_str(text.trim()).unwrap();
     let iou = v["iou"].as_f64().expect("iou reported");
     assert!(iou > 0.8, "IoU {iou}");
+    assert_eq!(v["truth_floor"], "white");
+    // The same ground truth drawn floor black (the thesis's masks) scores the same, told by
+    // itself or as asked; read as floor white it is the mask's negative.
+    let mut negative = read_gray(&ta).unwrap();
+    negative.data_mut().iter_mut().for_each(|p| *p = 255 - *p);
+    let tb = dir.path().join("0000.thesis.png");
+    navcam::imageio::write_gray(&tb, &negative).unwrap();
+    for (floor, want_floor) in [("auto", "black"), ("black", "black"), ("white", "white")] {
+        let mut cmd = common::navcam();
+        cmd.args(["segment", "--json", "--floor", floor, "--model"])
+            .arg(&model)
+            .arg("--out")
+            .arg(&out)
+            .arg(&a)
+            .arg("--truth")
+            .arg(&tb);
+        let v: serde_json::Value =
+            serde_json::from_str(common::stdout_of(&mut cmd).trim()).unwrap();
+        assert_eq!(v["truth_floor"], want_floor);
+        let got = v["iou"].as_f64().unwrap();
+        if want_floor == "black" {
+            assert_eq!(got, iou, "--floor {floor}");
+        } else {
+            assert!(got < 0.2, "the negative scored IoU {got}");
+        }
+    }
     let mask = read_gray(&out.join("0000.left.mask.png")).unwrap();
     assert_eq!(mask.size(), (320, 240));
     assert!(mask.data().iter().all(|&p| p == 0 || p == 255));

@@ -1,6 +1,7 @@
 """The classifier's input preprocessing, bit-for-bit identical to navcam's Rust code.
 
-A floor mask (255 floor, 0 other) of any size becomes the network's 101x101 input in two steps:
+A floor mask (255 floor, 0 other; a floor-black one, as the thesis drew them, is inverted first:
+`make_floor_white`) of any size becomes the network's 101x101 input in two steps:
 
 1. the **centred square crop** (`crate::image::centre_square`): side = min(width, height),
    origin ((width - side) // 2, (height - side) // 2). The thesis (figure 5.8) found that
@@ -95,6 +96,36 @@ def load_gray(path: Path) -> np.ndarray:
         return np.asarray(img, dtype=np.uint8).copy()
 
 
-def load_input_u8(path: Path, fit: str = "crop") -> np.ndarray:
-    """Loads a mask file and preprocesses it to the network's 101x101 uint8 input."""
-    return mask_to_input_u8(load_gray(path), fit=fit)
+FLOORS = ("auto", "white", "black")
+
+
+def top_is_white(mask: np.ndarray) -> bool:
+    """Whether over half the pixels of the mask's top tenth (at least one row) are >= 128."""
+    h, w = mask.shape
+    if h == 0 or w == 0:
+        return False
+    rows = -(-h // 10)
+    return int((mask[:rows] >= 128).sum()) * 2 > rows * w
+
+
+def make_floor_white(mask: np.ndarray, floor: str = "auto") -> tuple[np.ndarray, str]:
+    """`mask` made floor white, as Rust's `MaskPolarity::apply` (`src/classify/polarity.rs`):
+    the thesis drew its masks floor black (its figure 4.14). `floor="auto"` calls a mask whose
+    top tenth is mostly white floor black (a camera looking ahead sees walls there, not floor).
+    Returns the mask and the polarity it was read with ("white" or "black")."""
+    if floor not in FLOORS:
+        raise ValueError(f"floor must be one of {FLOORS}, not {floor!r}")
+    if floor == "auto":
+        floor = "black" if top_is_white(mask) else "white"
+    return (255 - mask if floor == "black" else mask), floor
+
+
+def load_mask(path: Path, floor: str = "auto") -> np.ndarray:
+    """Reads a floor mask as floor white (H x W uint8), inverting a floor-black one."""
+    return make_floor_white(load_gray(path), floor)[0]
+
+
+def load_input_u8(path: Path, fit: str = "crop", floor: str = "auto") -> np.ndarray:
+    """Loads a mask file (floor white or black) and preprocesses it to the network's 101x101
+    uint8 input."""
+    return mask_to_input_u8(load_mask(path, floor), fit=fit)

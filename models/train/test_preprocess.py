@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .preprocess import centre_square, letterbox, load_gray, mask_to_input_u8, resample_region_gray
+from .preprocess import centre_square, letterbox, load_gray, make_floor_white, mask_to_input_u8, resample_region_gray
 
 FIXTURES = Path(__file__).resolve().parents[2] / "tests" / "data" / "classify" / "preprocess"
 
@@ -24,6 +24,26 @@ class Preprocess(unittest.TestCase):
             got = mask_to_input_u8(load_gray(FIXTURES / f"{name}.png"), fit="letterbox")
             want = load_gray(FIXTURES / f"{name}.letterbox101.png")
             self.assertTrue(np.array_equal(got, want), f"{name} letterbox")
+
+    def test_floor_black_masks_are_inverted(self) -> None:
+        # The corridor of src/classify/polarity.rs's tests: floor in the lower half, a box on it.
+        m = np.zeros((30, 40), np.uint8)
+        m[15:] = 255
+        m[10:22, 25:32] = 0
+        got, floor = make_floor_white(255 - m)
+        self.assertEqual(floor, "black")
+        self.assertTrue(np.array_equal(got, m))
+        got, floor = make_floor_white(m)
+        self.assertEqual(floor, "white")
+        self.assertTrue(np.array_equal(got, m))
+        self.assertTrue(np.array_equal(make_floor_white(m, "black")[0], 255 - m))
+        # No floor at all reads as no floor in either polarity.
+        for wall in (np.zeros((10, 10), np.uint8), np.full((10, 10), 255, np.uint8)):
+            self.assertEqual(int(make_floor_white(wall)[0].max()), 0)
+        # The committed fixture: its top tenth has no floor, so it is floor white as it is.
+        fixture = load_gray(FIXTURES / "standin_320x240.png")
+        self.assertEqual(make_floor_white(fixture)[1], "white")
+        self.assertEqual(make_floor_white(255 - fixture)[1], "black")
 
     def test_letterbox_keeps_the_whole_frame(self) -> None:
         # The cases of src/classify's tests.

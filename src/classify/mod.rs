@@ -19,11 +19,13 @@
 //! distances the mask shows on a known rig (`navcam eval --pipeline mask-geom`), the yardstick
 //! the network is measured against (`models/README.md`); [`fusion`] combines the two.
 //! [`layout`] redraws masks of another shape (a square crop, a squashed frame) as the rig's
-//! whole frame, which all three read.
+//! whole frame, which all three read; [`polarity`] makes floor-black masks (the thesis's)
+//! floor white.
 
 pub mod fusion;
 pub mod geometry;
 pub mod layout;
+pub mod polarity;
 
 use crate::image::{Gray, centre_square, resample_region_gray};
 use crate::nav::Label;

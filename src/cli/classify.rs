@@ -1,5 +1,6 @@
-//! `navcam classify IMAGE... [--model M] [--fused [--fusion F]]`: runs the direction classifier on
-//! floor masks and prints one line per image: the label and the four probabilities (Left,
+//! `navcam classify IMAGE... [--model M] [--fused [--fusion F]] [--layout L] [--floor P]`: runs
+//! the direction classifier on floor masks (floor white, or floor black as the thesis drew them:
+//! [`navcam::classify::polarity`]) and prints one line per image: the label and the four probabilities (Left,
 //! Straight, Right, Blocked). With `--fused`, the label and probabilities are the network's
 //! combined with the mask's geometry ([`navcam::classify::fusion`], as `navcam eval --pipeline
 //! mask-fused`), and the line also gives the network's and the geometry's own labels.
@@ -8,14 +9,16 @@ use anyhow::Context;
 use navcam::classify::fusion::{DEFAULT_FUSION, Fusion, MaskSource};
 use navcam::classify::geometry::{GeometryParams, MaskGeometry};
 use navcam::classify::layout::{FrameFitter, MaskLayout};
-use navcam::classify::{Classifier, DEFAULT_MODEL, top_label};
+use navcam::classify::polarity::MaskPolarity;
+use navcam::classify::{Classifier, DEFAULT_MODEL};
 use navcam::imageio::read_mask;
-use navcam::nav::Label;
+use navcam::nav::{Label, LabelSet};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-/// Classify floor masks (255 floor, 0 other; any size: a mask of the rig's 4:3 aspect is its
-/// whole frame, any other is read as `--layout` says).
+/// Classify floor masks (255 floor, 0 other, or the thesis's floor-black masks: `--floor`; any
+/// size: a mask of the rig's 4:3 aspect is its whole frame, any other is read as `--layout`
+/// says).
 #[derive(clap::Args)]
 pub struct Args {
     /// Floor mask images (PNG or JPEG).
@@ -38,6 +41,16 @@ pub struct Args {
     /// any other: a centred crop), frame, crop or squash (see `navcam eval --help`).
     #[arg(long, default_value = "auto")]
     layout: MaskLayout,
+    /// Which value marks the floor: white (navcam's masks), black (the thesis's) or auto
+    /// (told per mask: one whose top tenth is mostly white is floor black; see `navcam eval
+    /// --help`).
+    #[arg(long, default_value = "auto")]
+    floor: MaskPolarity,
+    /// The classes the label is chosen from: `all`, or names joined by commas
+    /// (`Left,Straight,Right` for the thesis's three classes); the probabilities printed are
+    /// all four.
+    #[arg(long, default_value = "all")]
+    classes: LabelSet,
 }
 
 fn named(p: &[f32; 4]) -> serde_json::Map<String, serde_json::Value> {
@@ -60,7 +73,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     };
     let mut fitter = FrameFitter::for_rig(args.layout, &navcam::rig::Rig::default());
     for path in &args.images {
-        let raw = read_mask(path)?;
+        let mut raw = read_mask(path)?;
+        let floor = args.floor.apply(&mut raw);
         let (mask, layout) = fitter.fit(&raw);
         let net = classifier
             .classify(mask)
@@ -72,11 +86,11 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             }
             None => (net, None),
         };
-        let label = top_label(&p);
+        let label = args.classes.top(&p);
         if args.json {
-            let mut v = serde_json::json!({"image": path, "label": label.name(), "probabilities": named(&p), "layout": layout.name()});
+            let mut v = serde_json::json!({"image": path, "label": label.name(), "probabilities": named(&p), "layout": layout.name(), "floor": floor.name()});
             if let Some((geom, free)) = parts {
-                v["network"] = serde_json::json!({"label": top_label(&net).name(), "probabilities": named(&net)});
+                v["network"] = serde_json::json!({"label": args.classes.top(&net).name(), "probabilities": named(&net)});
                 v["geometry"] = serde_json::json!({"label": geom.name(), "free_m": free});
             }
             println!("{v}");
@@ -92,7 +106,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                     path.display(),
                     label,
                     probs.join(" "),
-                    top_label(&net),
+                    args.classes.top(&net),
                     geom
                 ),
                 None => println!("{}\t{}\t{}", path.display(), label, probs.join(" ")),

@@ -1,5 +1,5 @@
 //! `navcam eval --data DIR [--pipeline NAME] [--model M] [--segmenter M] [--config F]
-//! [--confusion-png P]`: scores a pipeline
+//! [--layout L] [--floor auto|white|black] [--classes C] [--confusion-png P]`: scores a pipeline
 //! on labelled class folders. Prints accuracy, recall per class and the confusion matrix, writes
 //! the matrix as a PNG on request, and ends with one JSON line (`accuracy`, `per_class_recall`,
 //! `confusion`, `n`). Without `--pipeline`, the first sample decides: stereo pairs get the agent,
@@ -8,9 +8,10 @@
 
 use anyhow::Context;
 use navcam::classify::layout::MaskLayout;
+use navcam::classify::polarity::MaskPolarity;
 use navcam::config::Config;
-use navcam::eval::{self, PipelineConfig, PipelineKind, Summary};
-use navcam::nav::Label;
+use navcam::eval::{self, MaskFormat, PipelineConfig, PipelineKind, Summary};
+use navcam::nav::{Label, LabelSet};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -53,12 +54,35 @@ pub struct Args {
     /// stretched back). For the mask and segmenter pipelines.
     #[arg(long, default_value = "auto")]
     layout: MaskLayout,
+    /// Which value marks the floor in the ground-truth masks (mask-gt, mask-geom, mask-fused):
+    /// `white` (navcam's masks), `black` (the thesis's, its figure 4.14) or `auto` (decided once
+    /// for the data set by the majority of up to 64 masks: a mask whose top tenth is mostly
+    /// white is floor black, since a camera looking ahead sees walls there, not floor).
+    #[arg(long, default_value = "auto")]
+    floor: MaskPolarity,
+    /// The classes predicted and scored: `auto` (all four if any sample is Blocked, else Left,
+    /// Straight and Right, as the thesis's data), `all`, or names joined by commas
+    /// (`Left,Straight,Right`). A pipeline's prediction is its most probable class among them;
+    /// a hard decision outside them (the agent's Stop) counts as it is.
+    #[arg(long, default_value = "auto", value_parser = parse_classes)]
+    classes: Classes,
     /// Write the confusion matrix as a PNG here.
     #[arg(long)]
     confusion_png: Option<PathBuf>,
     /// Print every sample's prediction.
     #[arg(long)]
     verbose: bool,
+}
+
+/// `--classes`: `None` for `auto`.
+#[derive(Clone, Copy)]
+struct Classes(Option<LabelSet>);
+
+fn parse_classes(s: &str) -> Result<Classes, String> {
+    if s.eq_ignore_ascii_case("auto") {
+        return Ok(Classes(None));
+    }
+    s.parse().map(|c| Classes(Some(c)))
 }
 
 fn parse_pipeline(s: &str) -> Result<PipelineKind, String> {
@@ -103,6 +127,25 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         Some(p) => Config::load(p)?,
         None => Config::default(),
     };
+    let (classes, classes_why) = match args.classes.0 {
+        Some(c) => (c, "as asked"),
+        None if eval::classes_of(&samples) == LabelSet::ALL => {
+            (LabelSet::ALL, "the data has Blocked samples")
+        }
+        None => (LabelSet::DIRECTIONS, "no Blocked samples"),
+    };
+    // Every ground-truth mask of the set is read with one polarity, decided here.
+    let floor = if pipeline_kind.reads_gt_masks() {
+        let (floor, votes, n) =
+            eval::vote_polarity(&samples, args.floor, 64, pipeline_kind.name())?;
+        Some(match (args.floor, n) {
+            (MaskPolarity::Auto, n) if n > 0 => (floor, format!("{votes} of {n} masks say so")),
+            (MaskPolarity::Auto, _) => (floor, "no masks to tell by".to_owned()),
+            _ => (floor, "as asked".to_owned()),
+        })
+    } else {
+        None
+    };
     let cnn = pipeline_kind.cnn_input().is_some();
     let config = PipelineConfig {
         cnn_model: if cnn { args.model.clone() } else { None },
@@ -117,33 +160,48 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             .unwrap_or_else(|| agent.models.segmenter.clone()),
         agent,
         fusion: args.fusion.clone(),
-        layout: args.layout,
+        masks: MaskFormat {
+            layout: args.layout,
+            floor: floor.as_ref().map_or(MaskPolarity::Auto, |f| f.0),
+        },
     };
     // The layout matters (and is reported) only for pipelines that read masks or photographs.
     let layout = pipeline_kind.reads_masks().then_some(args.layout);
     let mut pipeline = eval::build(pipeline_kind, &config)
         .with_context(|| format!("building pipeline {pipeline_kind}"))?;
     eprintln!(
-        "navcam eval: {} samples from {}, pipeline {} ({}; {why}){}",
+        "navcam eval: {} samples from {}, pipeline {} ({}; {why}){}{}",
         samples.len(),
         args.data.display(),
         pipeline_kind,
         pipeline_kind.describe(),
         layout
             .map(|l| format!(", mask layout {l}"))
+            .unwrap_or_default(),
+        floor
+            .as_ref()
+            .map(|(f, why)| format!(", floor {f} in the masks ({why})"))
             .unwrap_or_default()
     );
+    eprintln!("navcam eval: classes {classes} ({classes_why})");
     let verbose = args.verbose;
-    let c = eval::evaluate(pipeline.as_mut(), &samples, |s, p, predicted, why| {
-        if verbose {
-            match why {
-                Some(w) => println!("{}/{}\t{}\t{w}", s.label, s.id, predicted),
-                None => println!("{}/{}\t{}\t{:.3?}", s.label, s.id, predicted, p),
+    let c = eval::evaluate(
+        pipeline.as_mut(),
+        &samples,
+        classes,
+        |s, p, predicted, why| {
+            if verbose {
+                match why {
+                    Some(w) => println!("{}/{}\t{}\t{w}", s.label, s.id, predicted),
+                    None => println!("{}/{}\t{}\t{:.3?}", s.label, s.id, predicted, p),
+                }
             }
-        }
-    })?;
+        },
+    )?;
     let mut summary = Summary::new(pipeline_kind.name(), &c);
     summary.layout = layout.map(MaskLayout::name);
+    summary.floor = floor.map(|(f, _)| f.name());
+    summary.classes = classes.to_string();
     let acc = c.accuracy().unwrap_or(0.0);
     println!("accuracy {:.2} % ({} samples)", acc * 100.0, c.n());
     for l in Label::ALL {

@@ -1,12 +1,14 @@
 //! `navcam segment IMAGE... --out DIR [--model M] [--truth MASK...]`: runs the floor segmenter on
 //! RGB images and writes each one's floor mask (255 floor, 0 other) at the image's own size as
 //! `DIR/<stem>.mask.png`. Prints one line per image (the mask's path and its floor fraction, and
-//! its IoU against a ground-truth mask given with `--truth`, in the same order). An image of
+//! its IoU against a ground-truth mask given with `--truth`, in the same order; floor white or,
+//! as the thesis drew them, black: `--floor`). An image of
 //! another shape than the rig's frame is segmented inside the frame rebuilt around it
 //! (`--layout`, [`navcam::classify::layout`]).
 
 use anyhow::{Context, bail};
 use navcam::classify::layout::{FrameFitter, MaskLayout};
+use navcam::classify::polarity::MaskPolarity;
 use navcam::image::Gray;
 use navcam::imageio::{read_mask, read_rgb, write_gray};
 use navcam::segment::{DEFAULT_MODEL, Segmenter, floor_iou};
@@ -38,6 +40,10 @@ pub struct Args {
     /// mask written is still the image's own.
     #[arg(long, default_value = "auto")]
     layout: MaskLayout,
+    /// Which value marks the floor in the `--truth` masks: white (navcam's), black (the
+    /// thesis's) or auto (told per mask; see `navcam eval --help`).
+    #[arg(long, default_value = "auto")]
+    floor: MaskPolarity,
 }
 
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
@@ -72,9 +78,10 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         write_gray(&out, &mask)?;
         let floor = mask.data().iter().filter(|&&v| v >= 128).count() as f64
             / mask.data().len().max(1) as f64;
-        let iou = match args.truth.get(i) {
+        let (iou, truth_floor) = match args.truth.get(i) {
             Some(t) => {
-                let truth = read_mask(t)?;
+                let mut truth = read_mask(t)?;
+                let truth_floor = args.floor.apply(&mut truth);
                 if truth.size() != mask.size() {
                     bail!(
                         "ground truth {} is {}x{}, image {} is {}x{}",
@@ -86,14 +93,14 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                         mask.height()
                     );
                 }
-                floor_iou(&mask, &truth)
+                (floor_iou(&mask, &truth), Some(truth_floor.name()))
             }
-            None => None,
+            None => (None, None),
         };
         if args.json {
             println!(
                 "{}",
-                serde_json::json!({"image": path, "mask": out, "floor_fraction": floor, "iou": iou, "layout": layout.name()})
+                serde_json::json!({"image": path, "mask": out, "floor_fraction": floor, "iou": iou, "layout": layout.name(), "truth_floor": truth_floor})
             );
         } else {
             let iou = iou.map(|v| format!("\tiou={v:.4}")).unwrap_or_default();

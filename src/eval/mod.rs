@@ -16,10 +16,11 @@ pub use dataset::{Sample, read_class_folders};
 use crate::classify::fusion::{Fusion, FusionError, MaskSource};
 use crate::classify::geometry::{GeometryParams, MaskGeometry};
 use crate::classify::layout::{FrameFitter, MaskLayout};
+use crate::classify::polarity::MaskPolarity;
 use crate::classify::{Classifier, ClassifyError, NUM_CLASSES, Probabilities, top_label};
 use crate::image::Gray;
 use crate::imageio::{ImageIoError, read_rgb};
-use crate::nav::{FreeSpace, Label};
+use crate::nav::{FreeSpace, Label, LabelSet};
 use crate::segment::{SegmentError, Segmenter};
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -173,6 +174,15 @@ impl PipelineKind {
         !matches!(self, PipelineKind::Agent) && self.cnn_input().is_none()
     }
 
+    /// Whether the pipeline reads the ground-truth floor masks (`mask-gt`, `mask-geom`,
+    /// `mask-fused`), and so a [`MaskPolarity`].
+    pub fn reads_gt_masks(self) -> bool {
+        matches!(
+            self,
+            PipelineKind::MaskGt | PipelineKind::MaskGeom | PipelineKind::MaskFused
+        )
+    }
+
     /// The committed model an image-CNN pipeline runs by default (`models/cnn_NAME_int8.onnx`).
     pub fn default_cnn_model(self) -> Option<PathBuf> {
         self.cnn_input().map(|_| {
@@ -258,8 +268,18 @@ pub struct PipelineConfig {
     pub cnn_model: Option<PathBuf>,
     /// The fusion weights of `mask-fused` / `seg-fused`.
     pub fusion: PathBuf,
-    /// How the masks of the mask and segmenter pipelines lie on the rig's frame.
+    /// How the mask and segmenter pipelines read their masks.
+    pub masks: MaskFormat,
+}
+
+/// How the mask and segmenter pipelines read their masks.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct MaskFormat {
+    /// Where the masks (and photographs) lie on the rig's frame.
     pub layout: MaskLayout,
+    /// Which value marks the floor in ground-truth masks (`Auto`: told per mask; `navcam eval`
+    /// decides once per data set with [`vote_polarity`]).
+    pub floor: MaskPolarity,
 }
 
 impl Default for PipelineConfig {
@@ -270,7 +290,7 @@ impl Default for PipelineConfig {
             segmenter_model: PathBuf::from(crate::segment::DEFAULT_MODEL),
             cnn_model: None,
             fusion: PathBuf::from(crate::classify::fusion::DEFAULT_FUSION),
-            layout: MaskLayout::Auto,
+            masks: MaskFormat::default(),
         }
     }
 }
@@ -292,17 +312,17 @@ pub fn build(kind: PipelineKind, config: &PipelineConfig) -> Result<Box<dyn Pipe
             Box::new(crate::agent::policy::AgentPipeline::new(perceiver, decider))
         }
         PipelineKind::MaskGt => {
-            Box::new(Network::new(None, &config.classifier_model, config.layout)?)
+            Box::new(Network::new(None, &config.classifier_model, config.masks)?)
         }
         PipelineKind::Seg => Box::new(Network::new(
             Some(Segmenter::load(&config.segmenter_model)?),
             &config.classifier_model,
-            config.layout,
+            config.masks,
         )?),
-        PipelineKind::MaskGeom => Box::new(Geom::new(None, config.layout)),
+        PipelineKind::MaskGeom => Box::new(Geom::new(None, config.masks)),
         PipelineKind::SegGeom => Box::new(Geom::new(
             Some(Segmenter::load(&config.segmenter_model)?),
-            config.layout,
+            config.masks,
         )),
         PipelineKind::MaskFused => Box::new(Fused::new(None, config)?),
         PipelineKind::SegFused => Box::new(Fused::new(
@@ -417,14 +437,14 @@ pub struct Network {
 
 impl Network {
     /// `mask-gt` without a segmenter, `seg` with one (loaded by the caller first, so a missing
-    /// classifier is reported after the segmenter has been checked); masks read with `layout`.
+    /// classifier is reported after the segmenter has been checked); masks read as `format`.
     pub fn new(
         segmenter: Option<Segmenter>,
         classifier: &Path,
-        layout: MaskLayout,
+        format: MaskFormat,
     ) -> Result<Network, EvalError> {
         Ok(Network {
-            masks: MaskReader::new(segmenter, layout),
+            masks: MaskReader::new(segmenter, format),
             classifier: Classifier::load(classifier)?,
         })
     }
@@ -455,10 +475,10 @@ pub struct Geom {
 }
 
 impl Geom {
-    /// `mask-geom` without a segmenter, `seg-geom` with one; masks read with `layout`.
-    pub fn new(segmenter: Option<Segmenter>, layout: MaskLayout) -> Geom {
+    /// `mask-geom` without a segmenter, `seg-geom` with one; masks read as `format`.
+    pub fn new(segmenter: Option<Segmenter>, format: MaskFormat) -> Geom {
         Geom {
-            masks: MaskReader::new(segmenter, layout),
+            masks: MaskReader::new(segmenter, format),
             geometry: product_geometry(),
             free: [0.0; 7],
         }
@@ -509,7 +529,7 @@ impl Fused {
             None => MaskSource::GroundTruth,
         };
         Ok(Fused {
-            masks: MaskReader::new(segmenter, config.layout),
+            masks: MaskReader::new(segmenter, config.masks),
             classifier: Classifier::load(&config.classifier_model)?,
             geometry: product_geometry(),
             fusion: Fusion::load(&crate::nn::locate(&config.fusion), source)?,
@@ -556,20 +576,22 @@ fn free_text(free: &FreeSpace) -> String {
     format!("f(-30..30 deg) = [{}] m", f.join(", "))
 }
 
-/// Where the mask and segmenter pipelines get their masks: the ground-truth mask, or with a
-/// segmenter its mask of the left image (the photograph fitted to the frame first), either
-/// read as the rig's whole frame ([`MaskLayout`]).
+/// Where the mask and segmenter pipelines get their masks: the ground-truth mask (made floor
+/// white, [`MaskPolarity`]), or with a segmenter its mask of the left image (the photograph
+/// fitted to the frame first), either read as the rig's whole frame ([`MaskLayout`]).
 struct MaskReader {
     segmenter: Option<Segmenter>,
     fitter: FrameFitter,
+    floor: MaskPolarity,
     mask: Gray,
 }
 
 impl MaskReader {
-    fn new(segmenter: Option<Segmenter>, layout: MaskLayout) -> MaskReader {
+    fn new(segmenter: Option<Segmenter>, format: MaskFormat) -> MaskReader {
         MaskReader {
             segmenter,
-            fitter: FrameFitter::for_rig(layout, &crate::rig::Rig::default()),
+            fitter: FrameFitter::for_rig(format.layout, &crate::rig::Rig::default()),
+            floor: format.floor,
             mask: Gray::default(),
         }
     }
@@ -587,10 +609,32 @@ impl MaskReader {
             }
             None => {
                 self.mask = read_mask(sample, pipeline)?;
+                self.floor.apply(&mut self.mask);
                 Ok(self.fitter.fit(&self.mask).0)
             }
         }
     }
+}
+
+/// Resolves `floor` once for a data set: `Auto` by the majority of up to `max` ground-truth
+/// masks spread evenly over `samples` ([`MaskPolarity::vote`]), so every mask of the set is read
+/// the same way. Returns the polarity, the masks that voted for it and the masks read (the
+/// explicit polarities read none).
+pub fn vote_polarity(
+    samples: &[Sample],
+    floor: MaskPolarity,
+    max: usize,
+    pipeline: &'static str,
+) -> Result<(MaskPolarity, usize, usize), EvalError> {
+    if floor != MaskPolarity::Auto {
+        return Ok((floor, 0, 0));
+    }
+    let n = samples.len().min(max);
+    let mut masks = Vec::with_capacity(n);
+    for i in 0..n {
+        masks.push(read_mask(&samples[i * samples.len() / n], pipeline)?);
+    }
+    Ok(floor.vote(&masks))
 }
 
 /// `sample`'s ground-truth floor mask (`*.floor.png`, or a plain image that is a mask), for
@@ -622,13 +666,6 @@ pub struct Confusion {
 impl Confusion {
     pub fn add(&mut self, truth: Label, predicted: Label) {
         self.counts[truth.index()][predicted.index()] += 1;
-    }
-
-    /// Adds a prediction given as probabilities.
-    pub fn add_probabilities(&mut self, truth: Label, p: &Probabilities) -> Label {
-        let predicted = top_label(p);
-        self.add(truth, predicted);
-        predicted
     }
 
     /// Number of samples.
@@ -700,6 +737,12 @@ pub struct Summary {
     /// The [`MaskLayout`] asked for, for the pipelines that read masks or photographs.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub layout: Option<&'static str>,
+    /// The classes predicted and scored (`all`, or e.g. `Left,Straight,Right`).
+    pub classes: String,
+    /// The value the ground-truth masks were read with as floor (`white` / `black`), for the
+    /// pipelines that read them.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub floor: Option<&'static str>,
 }
 
 impl Summary {
@@ -715,20 +758,46 @@ impl Summary {
             confusion: c.counts,
             labels: Label::ALL.map(|l| l.name()),
             layout: None,
+            floor: None,
+            classes: LabelSet::ALL.to_string(),
         }
     }
 }
 
-/// Runs `pipeline` on every sample; `on_sample` sees each prediction (for progress or logs).
+/// The classes a data set is scored on when not told: all four if any sample is Blocked, else
+/// Left, Straight and Right (the thesis's data, which has no Blocked).
+pub fn classes_of(samples: &[Sample]) -> LabelSet {
+    if samples.iter().any(|s| s.label == Label::Blocked) {
+        LabelSet::ALL
+    } else {
+        LabelSet::DIRECTIONS
+    }
+}
+
+/// Runs `pipeline` on every sample, predicting the most probable of `classes`
+/// ([`LabelSet::top`]: a hard decision outside them, the agent's Stop, stays as it is);
+/// `on_sample` sees each prediction (for progress or logs). A sample labelled outside `classes`
+/// is an error.
 pub fn evaluate(
     pipeline: &mut dyn Pipeline,
     samples: &[Sample],
+    classes: LabelSet,
     mut on_sample: impl FnMut(&Sample, &Probabilities, Label, Option<String>),
 ) -> Result<Confusion, EvalError> {
+    if let Some(s) = samples.iter().find(|s| !classes.contains(s.label)) {
+        return Err(EvalError::Sample {
+            id: s.id.clone(),
+            reason: format!(
+                "it is labelled {}, which is not among the classes scored ({classes})",
+                s.label
+            ),
+        });
+    }
     let mut c = Confusion::default();
     for s in samples {
         let p = pipeline.predict(s)?;
-        let predicted = c.add_probabilities(s.label, &p);
+        let predicted = classes.top(&p);
+        c.add(s.label, predicted);
         on_sample(s, &p, predicted, pipeline.explain());
     }
     Ok(c)
@@ -776,10 +845,53 @@ mod tests {
         assert!(err.contains("segnet") && err.contains("mask-gt"), "{err}");
     }
 
+    /// A pipeline that answers each sample with the probabilities its id names.
+    struct Table(Vec<(&'static str, Probabilities)>);
+
+    impl Pipeline for Table {
+        fn name(&self) -> &'static str {
+            "table"
+        }
+        fn predict(&mut self, sample: &Sample) -> Result<Probabilities, EvalError> {
+            Ok(self.0.iter().find(|(id, _)| *id == sample.id).unwrap().1)
+        }
+    }
+
     #[test]
-    fn ties_go_to_the_earlier_class() {
-        let mut c = Confusion::default();
-        let p = [0.25, 0.25, 0.25, 0.25];
-        assert_eq!(c.add_probabilities(Label::Straight, &p), Label::Left);
+    fn evaluate_predicts_the_most_probable_of_the_classes_scored() {
+        let mut table = Table(vec![
+            ("tie", [0.25; 4]),
+            ("blocked-first", [0.1, 0.3, 0.2, 0.4]),
+            ("stop", [0.0, 0.0, 0.0, 1.0]),
+        ]);
+        let samples = [
+            Sample::new("tie", Label::Straight),
+            Sample::new("blocked-first", Label::Straight),
+            Sample::new("stop", Label::Right),
+        ];
+        assert_eq!(classes_of(&samples), LabelSet::DIRECTIONS);
+        let mut seen = Vec::new();
+        let c = evaluate(&mut table, &samples, LabelSet::ALL, |_, _, l, _| {
+            seen.push(l)
+        })
+        .unwrap();
+        // Ties go to the earlier class.
+        assert_eq!(seen, [Label::Left, Label::Blocked, Label::Blocked]);
+        assert_eq!(c.counts[Label::Straight.index()][Label::Blocked.index()], 1);
+        seen.clear();
+        let c = evaluate(&mut table, &samples, LabelSet::DIRECTIONS, |_, _, l, _| {
+            seen.push(l)
+        })
+        .unwrap();
+        // Blocked is not scored: the next best class; a hard Stop stays a Stop.
+        assert_eq!(seen, [Label::Left, Label::Straight, Label::Blocked]);
+        assert_eq!(c.accuracy(), Some(1.0 / 3.0));
+        // A sample labelled outside the classes is refused by name.
+        let blocked = [Sample::new("stop", Label::Blocked)];
+        assert_eq!(classes_of(&blocked), LabelSet::ALL);
+        let err = evaluate(&mut table, &blocked, LabelSet::DIRECTIONS, |_, _, _, _| {})
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("stop") && err.contains("Blocked"), "{err}");
     }
 }
