@@ -28,7 +28,7 @@ import torch
 
 from . import augment, datasets, export, loop
 from .net import ARCHS, NUM_CLASSES, PanoNavi, macs, params
-from .preprocess import FITS, INPUT_SIDE, load_input_u8
+from .preprocess import FITS, FLOORS, INPUT_SIDE, load_input_u8, vote_floor
 
 LABELS = datasets.LABELS
 
@@ -57,10 +57,13 @@ def split(samples: list[datasets.Sample], val_fraction: float, seed: int):
     return train, val
 
 
-def load_arrays(samples: list[datasets.Sample], fit: str = "crop") -> tuple[np.ndarray, np.ndarray]:
+def load_arrays(samples: list[datasets.Sample], fit: str = "crop", floor: str = "auto") -> tuple[np.ndarray, np.ndarray]:
+    """The samples' network inputs and labels; `floor` says which mask value is the floor
+    ("auto": decided once for the set, as `navcam eval --floor auto`)."""
+    floor = vote_floor([s.mask for s in samples], floor) if samples else "white"
     x = np.empty((len(samples), INPUT_SIDE, INPUT_SIDE), np.uint8)
     for i, s in enumerate(samples):
-        x[i] = load_input_u8(s.mask, fit)
+        x[i] = load_input_u8(s.mask, fit, floor)
     y = np.array([s.label for s in samples], np.int64)
     return x, y
 
@@ -95,6 +98,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--data", type=Path, action="append", required=True, help="class folders or a session (repeatable)")
     ap.add_argument("--val", type=Path, action="append", help="held-out validation data (default: a 20 %% split)")
     ap.add_argument("--masks", choices=["floor", "plain"], default="floor", help="class folders: *.floor.png masks, or plain images as masks")
+    ap.add_argument(
+        "--floor",
+        choices=FLOORS,
+        default="auto",
+        help="which mask value is the floor: white (navcam's), black (the thesis's) or auto (decided per data set by the masks' top tenth)",
+    )
     ap.add_argument("--out", type=Path, required=True, help="the int8 ONNX model to write")
     ap.add_argument("--float-out", type=Path, help="the float ONNX model (default: OUT with _float)")
     ap.add_argument("--report", type=Path, help="JSON report (default: OUT with .json)")
@@ -180,8 +189,8 @@ def main(argv: list[str] | None = None) -> int:
     if not train_s or not val_s:
         sys.exit(f"need training and validation samples (train {len(train_s)}, val {len(val_s)}); skipped: {skipped}")
     print(f"samples: train {len(train_s)}, val {len(val_s)}; skipped {skipped}", flush=True)
-    x_tr, y_tr = load_arrays(train_s, args.fit)
-    x_va, y_va = load_arrays(val_s, args.fit)
+    x_tr, y_tr = load_arrays(train_s, args.fit, args.floor)
+    x_va, y_va = load_arrays(val_s, args.fit, args.floor)
     counts = {
         "train": {LABELS[c]: int((y_tr == c).sum()) for c in range(NUM_CLASSES)},
         "val": {LABELS[c]: int((y_va == c).sum()) for c in range(NUM_CLASSES)},

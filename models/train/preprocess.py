@@ -120,6 +120,16 @@ def make_floor_white(mask: np.ndarray, floor: str = "auto") -> tuple[np.ndarray,
     return (255 - mask if floor == "black" else mask), floor
 
 
+def vote_floor(paths: list[Path], floor: str = "auto", max_masks: int = 64) -> str:
+    """`floor` resolved once for a data set, as `navcam eval` does (`eval::vote_polarity`): by
+    the majority of up to `max_masks` masks spread evenly over `paths` (ties: white)."""
+    if floor != "auto":
+        return floor
+    n = min(len(paths), max_masks)
+    black = sum(top_is_white(load_gray(paths[i * len(paths) // n])) for i in range(n))
+    return "black" if black * 2 > n else "white"
+
+
 def load_mask(path: Path, floor: str = "auto") -> np.ndarray:
     """Reads a floor mask as floor white (H x W uint8), inverting a floor-black one."""
     return make_floor_white(load_gray(path), floor)[0]

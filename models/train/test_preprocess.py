@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .preprocess import centre_square, letterbox, load_gray, make_floor_white, mask_to_input_u8, resample_region_gray
+from .preprocess import centre_square, letterbox, load_gray, make_floor_white, mask_to_input_u8, resample_region_gray, vote_floor
 
 FIXTURES = Path(__file__).resolve().parents[2] / "tests" / "data" / "classify" / "preprocess"
 
@@ -44,6 +44,24 @@ class Preprocess(unittest.TestCase):
         fixture = load_gray(FIXTURES / "standin_320x240.png")
         self.assertEqual(make_floor_white(fixture)[1], "white")
         self.assertEqual(make_floor_white(255 - fixture)[1], "black")
+
+    def test_a_set_is_decided_by_majority(self) -> None:
+        import tempfile
+
+        from PIL import Image
+
+        sim = sorted((FIXTURES.parent / "sim").glob("*/*.floor.png"))
+        self.assertEqual(vote_floor(sim), "white")
+        with tempfile.TemporaryDirectory() as d:
+            black = []
+            for i, p in enumerate(sim):
+                out = Path(d) / f"{i}.png"
+                Image.fromarray(255 - load_gray(p)).save(out)
+                black.append(out)
+            self.assertEqual(vote_floor(black), "black")
+            self.assertEqual(vote_floor(black, "white"), "white")
+            # One floor-white mask among floor-black ones is read as the set is.
+            self.assertEqual(vote_floor(black + sim[:1]), "black")
 
     def test_letterbox_keeps_the_whole_frame(self) -> None:
         # The cases of src/classify's tests.
