@@ -89,22 +89,10 @@ fn classify_name(name: &str) -> Option<(&str, &'static str)> {
     None
 }
 
-/// All samples under `dir`'s class folders, ordered by class then id.
-pub fn read_class_folders(dir: &Path) -> Result<Vec<Sample>, EvalError> {
-    let io = |source| EvalError::Io {
-        dir: dir.to_owned(),
-        source,
-    };
-    let no_folders = || EvalError::NoClassFolders {
-        dir: dir.to_owned(),
-    };
-    if !dir.is_dir() {
-        return Err(no_folders());
-    }
-    // Class folders match the label names in any case (`Left`, `left`, `LEFT`); in label
-    // order, then by path.
-    let mut folders: Vec<(Label, PathBuf)> = std::fs::read_dir(dir)
-        .map_err(io)?
+/// `dir`'s class folders, named as the labels in any case (`Left`, `left`, `LEFT`), in label
+/// order, then by path.
+fn class_folders(dir: &Path) -> std::io::Result<Vec<(Label, PathBuf)>> {
+    let mut folders: Vec<(Label, PathBuf)> = std::fs::read_dir(dir)?
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| p.is_dir())
         .filter_map(|p| {
@@ -112,10 +100,45 @@ pub fn read_class_folders(dir: &Path) -> Result<Vec<Sample>, EvalError> {
             Some((label, p))
         })
         .collect();
-    if folders.is_empty() {
-        return Err(no_folders());
-    }
     folders.sort_by(|a, b| (a.0.index(), &a.1).cmp(&(b.0.index(), &b.1)));
+    Ok(folders)
+}
+
+/// All samples under `dir`'s class folders, ordered by class then id.
+pub fn read_class_folders(dir: &Path) -> Result<Vec<Sample>, EvalError> {
+    let io = |source| EvalError::Io {
+        dir: dir.to_owned(),
+        source,
+    };
+    if !dir.is_dir() {
+        return Err(EvalError::NoClassFolders {
+            dir: dir.to_owned(),
+            hint: " (not a directory)".to_owned(),
+        });
+    }
+    let folders = class_folders(dir).map_err(io)?;
+    if folders.is_empty() {
+        // A tree split into train / test / validation folders: name them, since merging the
+        // splits would score a model on its own training data.
+        let mut splits: Vec<String> = std::fs::read_dir(dir)
+            .map_err(io)?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| class_folders(p).is_ok_and(|f| !f.is_empty()))
+            .filter_map(|p| Some(p.file_name()?.to_string_lossy().into_owned()))
+            .collect();
+        splits.sort();
+        let hint = match splits.as_slice() {
+            [] => String::new(),
+            _ => format!(
+                "; its subfolders {} hold class folders: give one of them as --data",
+                splits.join(", ")
+            ),
+        };
+        return Err(EvalError::NoClassFolders {
+            dir: dir.to_owned(),
+            hint,
+        });
+    }
     let mut samples = Vec::new();
     for (label, folder) in folders {
         let mut by_id: BTreeMap<String, Sample> = BTreeMap::new();
@@ -209,5 +232,19 @@ mod tests {
             read_class_folders(d.path()),
             Err(EvalError::NoSamples { .. })
         ));
+        // Split trees: the error names the splits that hold class folders.
+        let d = tempfile::tempdir().unwrap();
+        for split in ["validation/Left", "train/right", "notes"] {
+            std::fs::create_dir_all(d.path().join(split)).unwrap();
+        }
+        let err = read_class_folders(d.path()).unwrap_err().to_string();
+        assert!(
+            err.ends_with(
+                "its subfolders train, validation hold class folders: give one of them as --data"
+            ),
+            "{err}"
+        );
+        let err = read_class_folders(&d.path().join("notes/missing")).unwrap_err();
+        assert!(err.to_string().contains("not a directory"), "{err}");
     }
 }

@@ -32,8 +32,8 @@ use thiserror::Error;
 /// Why an evaluation could not run.
 #[derive(Debug, Error)]
 pub enum EvalError {
-    #[error("{dir}: no class folder (Left, Straight, Right, Blocked) found")]
-    NoClassFolders { dir: PathBuf },
+    #[error("{dir}: no class folder (Left, Straight, Right, Blocked) found{hint}")]
+    NoClassFolders { dir: PathBuf, hint: String },
     #[error("{dir}: the class folders hold no samples")]
     NoSamples { dir: PathBuf },
     #[error("{dir}: {source}")]
