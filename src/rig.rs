@@ -180,6 +180,98 @@ impl Rig {
     }
 }
 
+/// Where a camera other than the product's sits, for data it recorded (`--camera` of `navcam
+/// eval`, `classify` and `sim dataset`): its height, downward pitch and horizontal field of view
+/// at 4:3, the rest as the product's rig. Written `height=M,pitch=DEG,hfov=DEG`, any of the three
+/// (the others the product's: 0.95 m, 25 deg, 61 deg).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CameraSpec {
+    pub height_m: f64,
+    pub pitch_deg: f64,
+    pub hfov_deg: f64,
+}
+
+impl Default for CameraSpec {
+    /// The product's camera ([`Rig::default`]).
+    fn default() -> Self {
+        let r = Rig::default();
+        CameraSpec {
+            height_m: r.height_m,
+            pitch_deg: r.pitch_deg,
+            hfov_deg: DEFAULT_HFOV_DEG,
+        }
+    }
+}
+
+impl CameraSpec {
+    /// The rig of this camera at `width` x `height` (an ideal pinhole, the product's baseline).
+    pub fn rig(&self, width: u32, height: u32) -> Rig {
+        let product = Rig::default();
+        Rig::ideal(
+            width,
+            height,
+            self.hfov_deg,
+            product.baseline_m,
+            self.height_m,
+            self.pitch_deg,
+        )
+    }
+
+    /// Whether this is the product's camera.
+    pub fn is_product(&self) -> bool {
+        *self == CameraSpec::default()
+    }
+}
+
+impl std::str::FromStr for CameraSpec {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        let mut c = CameraSpec::default();
+        for part in s.split(',').map(str::trim).filter(|p| !p.is_empty()) {
+            let (key, value) = part.split_once('=').ok_or_else(|| {
+                format!("{part:?} is not KEY=VALUE (height=M, pitch=DEG, hfov=DEG)")
+            })?;
+            let v: f64 = value
+                .trim()
+                .parse()
+                .map_err(|_| format!("{key}: {value:?} is not a number"))?;
+            let (slot, range) = match key.trim().to_ascii_lowercase().as_str() {
+                "height" => (&mut c.height_m, 0.05..=5.0),
+                "pitch" => (&mut c.pitch_deg, -30.0..=89.0),
+                "hfov" => (&mut c.hfov_deg, 10.0..=170.0),
+                _ => return Err(format!("unknown camera key {key:?} (height, pitch, hfov)")),
+            };
+            if !range.contains(&v) {
+                return Err(format!(
+                    "{key}={v} is out of range {}..{}",
+                    range.start(),
+                    range.end()
+                ));
+            }
+            *slot = v;
+        }
+        // The bottom row must look down at the floor, or the camera shows none of it.
+        let r = c.rig(320, 240);
+        if r.floor_depth(r.height as f64 - 1.0).is_none() {
+            return Err(format!(
+                "a camera pitched {} deg with a {} deg field of view sees no floor",
+                c.pitch_deg, c.hfov_deg
+            ));
+        }
+        Ok(c)
+    }
+}
+
+impl std::fmt::Display for CameraSpec {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "height={},pitch={},hfov={}",
+            self.height_m, self.pitch_deg, self.hfov_deg
+        )
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -194,6 +286,26 @@ mod tests {
             "{}",
             r.intrinsics.fx
         );
+    }
+
+    #[test]
+    fn camera_specs_parse_with_the_products_values_for_the_rest() {
+        let c: CameraSpec = "height=1.2, PITCH=35".parse().unwrap();
+        assert_eq!((c.height_m, c.pitch_deg, c.hfov_deg), (1.2, 35.0, 61.0));
+        assert_eq!(c.to_string(), "height=1.2,pitch=35,hfov=61");
+        assert_eq!(c.to_string().parse::<CameraSpec>(), Ok(c));
+        assert!("".parse::<CameraSpec>().unwrap().is_product());
+        assert_eq!(CameraSpec::default().rig(320, 240), Rig::default());
+        for (bad, says) in [
+            ("height", "KEY=VALUE"),
+            ("tilt=3", "unknown camera key"),
+            ("hfov=wide", "not a number"),
+            ("height=9", "out of range"),
+            ("pitch=-30,hfov=20", "sees no floor"),
+        ] {
+            let err = bad.parse::<CameraSpec>().unwrap_err();
+            assert!(err.contains(says), "{bad}: {err}");
+        }
     }
 
     #[test]

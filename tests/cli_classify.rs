@@ -852,3 +852,113 @@ fn eval_scores_data_without_blocked_on_the_three_directions() {
     assert_ne!(three["label"], "Blocked");
     assert_eq!(four["probabilities"], three["probabilities"]);
 }
+
+#[test]
+fn eval_redraws_masks_of_another_camera_as_the_products_camera_sees_the_floor() {
+    // The same 32 robot poses (same seed) rendered by the product's camera and by a taller,
+    // steeper, wider one: the labels are the robot's, so they are the same. Read as they are,
+    // the tall camera's masks put the floor on the wrong rows; with --camera the geometry's
+    // predictions are (nearly) the product camera's, sample for sample.
+    let tall = "height=1.2,pitch=35,hfov=70";
+    let dirs = tempfile::tempdir().unwrap();
+    let (product, other) = (dirs.path().join("product"), dirs.path().join("tall"));
+    for (dir, camera) in [(&product, "pitch=25"), (&other, tall)] {
+        let mut cmd = common::navcam();
+        cmd.args(["sim", "dataset", "--n", "32", "--seed", "77", "--balance"])
+            .args(["--size", "160x120", "--camera", camera, "--out"])
+            .arg(dir);
+        common::stdout_of(&mut cmd);
+    }
+    let labels = |d: &std::path::Path| -> Vec<String> {
+        std::fs::read_to_string(d.join("labels.jsonl"))
+            .unwrap()
+            .lines()
+            .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["label"].to_string())
+            .collect()
+    };
+    assert_eq!(labels(&product), labels(&other));
+    let predictions =
+        |dir: &std::path::Path, extra: &[&str]| -> (serde_json::Value, String, Vec<String>) {
+            let d = dir.to_str().unwrap();
+            let mut args = vec!["eval", "--data", d, "--pipeline", "mask-geom", "--verbose"];
+            args.extend_from_slice(extra);
+            let out = navcam(&args);
+            let (summary, err) = eval_json(&out);
+            let rows = String::from_utf8_lossy(&out.stdout)
+                .lines()
+                .filter(|l| l.contains('\t'))
+                .map(|l| l.split('\t').take(2).collect::<Vec<_>>().join(" "))
+                .collect();
+            (summary, err, rows)
+        };
+    let (want, _, want_rows) = predictions(&product, &[]);
+    let (as_is, _, as_is_rows) = predictions(&other, &[]);
+    let (got, err, got_rows) = predictions(&other, &["--camera", tall]);
+    assert!(
+        err.contains("the data's camera height=1.2,pitch=35,hfov=70"),
+        "{err}"
+    );
+    assert_eq!(got["camera"], tall);
+    assert!(want.get("camera").is_none());
+    let agree = |rows: &[String]| rows.iter().zip(&want_rows).filter(|(a, b)| a == b).count();
+    assert_eq!(want_rows.len(), 32);
+    let (with_camera, without) = (agree(&got_rows), agree(&as_is_rows));
+    eprintln!("agree with the product camera: {with_camera} of 32 (as they are: {without})");
+    assert!(
+        with_camera >= 29 && with_camera >= without + 4,
+        "{with_camera} vs {without}"
+    );
+    let acc = |v: &serde_json::Value| v["accuracy"].as_f64().unwrap();
+    assert!(
+        acc(&got) > acc(&as_is) + 0.1,
+        "{} vs {}",
+        acc(&got),
+        acc(&as_is)
+    );
+    // classify takes the same option, mask by mask.
+    let mask = std::fs::read_dir(other.join("Straight"))
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .find(|p| p.to_string_lossy().ends_with(".floor.png"))
+        .unwrap();
+    let free = |extra: &[&str]| -> Vec<f64> {
+        let mut cmd = common::navcam();
+        cmd.args(["classify", "--fused", "--json"])
+            .args(extra)
+            .arg(&mask);
+        let v: serde_json::Value =
+            serde_json::from_str(common::stdout_of(&mut cmd).trim()).unwrap();
+        serde_json::from_value(v["geometry"]["free_m"].clone()).unwrap()
+    };
+    let truth = std::fs::read_to_string(other.join("labels.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
+        .find(|v| {
+            mask.to_string_lossy()
+                .ends_with(v["floor"].as_str().unwrap())
+        })
+        .unwrap();
+    let truth: Vec<f64> = serde_json::from_value(truth["f"].clone()).unwrap();
+    let error = |f: &[f64]| {
+        f.iter()
+            .zip(&truth)
+            .map(|(a, b)| (a.min(5.0) - b.min(5.0)).abs())
+            .sum::<f64>()
+    };
+    let (fixed, raw) = (error(&free(&["--camera", tall])), error(&free(&[])));
+    assert!(
+        fixed < raw,
+        "free-distance error {fixed} with --camera vs {raw}"
+    );
+    // A camera that cannot see the floor is refused by name.
+    let err = failing(&[
+        "eval",
+        "--data",
+        other.to_str().unwrap(),
+        "--camera",
+        "pitch=-30,hfov=20",
+    ]);
+    assert!(err.contains("sees no floor"), "{err}");
+}

@@ -20,12 +20,14 @@
 //! the network is measured against (`models/README.md`); [`fusion`] combines the two.
 //! [`layout`] redraws masks of another shape (a square crop, a squashed frame) as the rig's
 //! whole frame, which all three read; [`polarity`] makes floor-black masks (the thesis's)
-//! floor white.
+//! floor white; [`reproject`] redraws masks of another camera as the product's camera sees the
+//! floor.
 
 pub mod fusion;
 pub mod geometry;
 pub mod layout;
 pub mod polarity;
+pub mod reproject;
 
 use crate::image::{Gray, centre_square, resample_region_gray};
 use crate::nav::Label;

@@ -10,9 +10,11 @@ use navcam::classify::fusion::{DEFAULT_FUSION, Fusion, MaskSource};
 use navcam::classify::geometry::{GeometryParams, MaskGeometry};
 use navcam::classify::layout::{FrameFitter, MaskLayout};
 use navcam::classify::polarity::MaskPolarity;
+use navcam::classify::reproject::FloorWarp;
 use navcam::classify::{Classifier, DEFAULT_MODEL};
 use navcam::imageio::read_mask;
 use navcam::nav::{Label, LabelSet};
+use navcam::rig::CameraSpec;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -46,6 +48,10 @@ pub struct Args {
     /// --help`).
     #[arg(long, default_value = "auto")]
     floor: MaskPolarity,
+    /// The camera the masks were recorded with, when it is not the product's:
+    /// `height=M,pitch=DEG,hfov=DEG`, any of the three (see `navcam eval --help`).
+    #[arg(long, default_value = "height=0.95,pitch=25,hfov=61")]
+    camera: CameraSpec,
     /// The classes the label is chosen from: `all`, or names joined by commas
     /// (`Left,Straight,Right` for the thesis's three classes); the probabilities printed are
     /// all four.
@@ -71,11 +77,18 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     } else {
         None
     };
-    let mut fitter = FrameFitter::for_rig(args.layout, &navcam::rig::Rig::default());
+    let product = navcam::rig::Rig::default();
+    let mut fitter =
+        FrameFitter::for_rig(args.layout, &args.camera.rig(product.width, product.height));
+    let mut warp = (!args.camera.is_product()).then(|| FloorWarp::new(args.camera, &product));
     for path in &args.images {
         let mut raw = read_mask(path)?;
         let floor = args.floor.apply(&mut raw);
         let (mask, layout) = fitter.fit(&raw);
+        let mask = match warp.as_mut() {
+            Some(w) => w.warp(mask),
+            None => mask,
+        };
         let net = classifier
             .classify(mask)
             .with_context(|| format!("classifying {}", path.display()))?;

@@ -1,5 +1,6 @@
 //! `navcam eval --data DIR [--pipeline NAME] [--model M] [--segmenter M] [--config F]
-//! [--layout L] [--floor auto|white|black] [--classes C] [--confusion-png P]`: scores a pipeline
+//! [--layout L] [--floor auto|white|black] [--camera height=M,pitch=DEG,hfov=DEG] [--classes C]
+//! [--confusion-png P]`: scores a pipeline
 //! on labelled class folders. Prints accuracy, recall per class and the confusion matrix, writes
 //! the matrix as a PNG on request, and ends with one JSON line (`accuracy`, `per_class_recall`,
 //! `confusion`, `n`). Without `--pipeline`, the first sample decides: stereo pairs get the agent,
@@ -12,6 +13,7 @@ use navcam::classify::polarity::MaskPolarity;
 use navcam::config::Config;
 use navcam::eval::{self, MaskFormat, PipelineConfig, PipelineKind, Summary};
 use navcam::nav::{Label, LabelSet};
+use navcam::rig::CameraSpec;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -60,6 +62,12 @@ pub struct Args {
     /// white is floor black, since a camera looking ahead sees walls there, not floor).
     #[arg(long, default_value = "auto")]
     floor: MaskPolarity,
+    /// The camera the data was recorded with, when it is not the product's (0.95 m up, pitched
+    /// 25 deg down, 61 deg wide at 4:3): `height=M,pitch=DEG,hfov=DEG`, any of the three. The
+    /// masks (ground truth or segmented) are redrawn as the product's camera sees the same floor
+    /// before they are classified. For the mask and segmenter pipelines.
+    #[arg(long, default_value = "height=0.95,pitch=25,hfov=61")]
+    camera: CameraSpec,
     /// The classes predicted and scored: `auto` (all four if any sample is Blocked, else Left,
     /// Straight and Right, as the thesis's data), `all`, or names joined by commas
     /// (`Left,Straight,Right`). A pipeline's prediction is its most probable class among them;
@@ -163,20 +171,25 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         masks: MaskFormat {
             layout: args.layout,
             floor: floor.as_ref().map_or(MaskPolarity::Auto, |f| f.0),
+            camera: args.camera,
         },
     };
     // The layout matters (and is reported) only for pipelines that read masks or photographs.
     let layout = pipeline_kind.reads_masks().then_some(args.layout);
+    let camera = (pipeline_kind.reads_masks() && !args.camera.is_product()).then_some(args.camera);
     let mut pipeline = eval::build(pipeline_kind, &config)
         .with_context(|| format!("building pipeline {pipeline_kind}"))?;
     eprintln!(
-        "navcam eval: {} samples from {}, pipeline {} ({}; {why}){}{}",
+        "navcam eval: {} samples from {}, pipeline {} ({}; {why}){}{}{}",
         samples.len(),
         args.data.display(),
         pipeline_kind,
         pipeline_kind.describe(),
         layout
             .map(|l| format!(", mask layout {l}"))
+            .unwrap_or_default(),
+        camera
+            .map(|c| format!(", the data's camera {c} (masks redrawn for the product's)"))
             .unwrap_or_default(),
         floor
             .as_ref()
@@ -202,6 +215,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     summary.layout = layout.map(MaskLayout::name);
     summary.floor = floor.map(|(f, _)| f.name());
     summary.classes = classes.to_string();
+    summary.camera = camera.map(|c| c.to_string());
     let acc = c.accuracy().unwrap_or(0.0);
     println!("accuracy {:.2} % ({} samples)", acc * 100.0, c.n());
     for l in Label::ALL {

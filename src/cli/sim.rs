@@ -72,6 +72,11 @@ struct DatasetArgs {
     /// Samples drawn from each generated world.
     #[arg(long, default_value_t = 8)]
     per_world: u64,
+    /// Render from another camera than the product's: `height=M,pitch=DEG,hfov=DEG`, any of
+    /// the three (the labels are the robot's, so they do not change), for data such as another
+    /// robot's; `navcam eval --camera` reads it back.
+    #[arg(long, default_value = "height=0.95,pitch=25,hfov=61")]
+    camera: navcam::rig::CameraSpec,
     /// Worker threads (default: the machine's cores, at most 4).
     #[arg(long)]
     threads: Option<usize>,
@@ -183,7 +188,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
 fn run_dataset(a: DatasetArgs) -> anyhow::Result<ExitCode> {
     let mut cfg = DatasetConfig::new(a.n, a.seed);
     cfg.balance = a.balance;
-    cfg.rig = rig_of(a.size);
+    cfg.rig = a.camera.rig(320, 240).scaled_to(a.size.0, a.size.1);
     cfg.per_world = a.per_world;
     cfg.camera_effects = !a.clean;
     cfg.in_view_only = a.in_view_only;

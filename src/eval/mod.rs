@@ -17,10 +17,12 @@ use crate::classify::fusion::{Fusion, FusionError, MaskSource};
 use crate::classify::geometry::{GeometryParams, MaskGeometry};
 use crate::classify::layout::{FrameFitter, MaskLayout};
 use crate::classify::polarity::MaskPolarity;
+use crate::classify::reproject::FloorWarp;
 use crate::classify::{Classifier, ClassifyError, NUM_CLASSES, Probabilities, top_label};
 use crate::image::Gray;
 use crate::imageio::{ImageIoError, read_rgb};
 use crate::nav::{FreeSpace, Label, LabelSet};
+use crate::rig::CameraSpec;
 use crate::segment::{SegmentError, Segmenter};
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -273,13 +275,16 @@ pub struct PipelineConfig {
 }
 
 /// How the mask and segmenter pipelines read their masks.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct MaskFormat {
-    /// Where the masks (and photographs) lie on the rig's frame.
+    /// Where the masks (and photographs) lie on the camera's frame.
     pub layout: MaskLayout,
     /// Which value marks the floor in ground-truth masks (`Auto`: told per mask; `navcam eval`
     /// decides once per data set with [`vote_polarity`]).
     pub floor: MaskPolarity,
+    /// The camera the data was recorded with; masks of another than the product's are redrawn
+    /// as the product's camera sees the floor ([`FloorWarp`]).
+    pub camera: CameraSpec,
 }
 
 impl Default for PipelineConfig {
@@ -583,15 +588,20 @@ struct MaskReader {
     segmenter: Option<Segmenter>,
     fitter: FrameFitter,
     floor: MaskPolarity,
+    /// For data of another camera than the product's.
+    warp: Option<FloorWarp>,
     mask: Gray,
 }
 
 impl MaskReader {
     fn new(segmenter: Option<Segmenter>, format: MaskFormat) -> MaskReader {
+        let product = crate::rig::Rig::default();
+        let camera = format.camera.rig(product.width, product.height);
         MaskReader {
             segmenter,
-            fitter: FrameFitter::for_rig(format.layout, &crate::rig::Rig::default()),
+            fitter: FrameFitter::for_rig(format.layout, &camera),
             floor: format.floor,
+            warp: (!format.camera.is_product()).then(|| FloorWarp::new(format.camera, &product)),
             mask: Gray::default(),
         }
     }
@@ -605,12 +615,19 @@ impl MaskReader {
                 })?;
                 let rgb = read_rgb(path)?;
                 seg.segment(self.fitter.fit_rgb(&rgb).0, &mut self.mask)?;
-                Ok(&self.mask)
+                Ok(match self.warp.as_mut() {
+                    Some(w) => w.warp(&self.mask),
+                    None => &self.mask,
+                })
             }
             None => {
                 self.mask = read_mask(sample, pipeline)?;
                 self.floor.apply(&mut self.mask);
-                Ok(self.fitter.fit(&self.mask).0)
+                let frame = self.fitter.fit(&self.mask).0;
+                Ok(match self.warp.as_mut() {
+                    Some(w) => w.warp(frame),
+                    None => frame,
+                })
             }
         }
     }
@@ -739,6 +756,10 @@ pub struct Summary {
     pub layout: Option<&'static str>,
     /// The classes predicted and scored (`all`, or e.g. `Left,Straight,Right`).
     pub classes: String,
+    /// The data's camera (`height=M,pitch=DEG,hfov=DEG`) when it is not the product's, for
+    /// the pipelines that read masks or photographs.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub camera: Option<String>,
     /// The value the ground-truth masks were read with as floor (`white` / `black`), for the
     /// pipelines that read them.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -760,6 +781,7 @@ impl Summary {
             layout: None,
             floor: None,
             classes: LabelSet::ALL.to_string(),
+            camera: None,
         }
     }
 }
