@@ -952,6 +952,17 @@ fn eval_redraws_masks_of_another_camera_as_the_products_camera_sees_the_floor() 
         fixed < raw,
         "free-distance error {fixed} with --camera vs {raw}"
     );
+    // --camera with a pipeline that reads no masks is refused rather than ignored.
+    let err = failing(&[
+        "eval",
+        "--data",
+        other.to_str().unwrap(),
+        "--pipeline",
+        "agent",
+        "--camera",
+        tall,
+    ]);
+    assert!(err.contains("--camera") && err.contains("agent"), "{err}");
     // A camera that cannot see the floor is refused by name.
     let err = failing(&[
         "eval",

@@ -176,7 +176,13 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     };
     // The layout matters (and is reported) only for pipelines that read masks or photographs.
     let layout = pipeline_kind.reads_masks().then_some(args.layout);
-    let camera = (pipeline_kind.reads_masks() && !args.camera.is_product()).then_some(args.camera);
+    let camera = (!args.camera.is_product()).then_some(args.camera);
+    if camera.is_some() && !pipeline_kind.reads_masks() {
+        anyhow::bail!(
+            "--camera redraws floor masks, which pipeline {pipeline_kind} does not read \
+             (it is for the mask and segmenter pipelines)"
+        );
+    }
     let mut pipeline = eval::build(pipeline_kind, &config)
         .with_context(|| format!("building pipeline {pipeline_kind}"))?;
     eprintln!(
