@@ -20,7 +20,9 @@ use std::process::ExitCode;
 /// Score a pipeline on labelled data (DIR/{Left,Straight,Right[,Blocked]}/, folder names in any case).
 #[derive(clap::Args)]
 pub struct Args {
-    /// The class-folder tree to score on.
+    /// The class-folder tree to score on. Per sample: `NAME.left.png` + `NAME.right.png`
+    /// (a stereo pair), a floor mask `NAME.floor.png` (or `NAME.mask.png`, `NAME_mask.png`,
+    /// `NAME-mask.png`), or one plain image (`NAME.png` / `.jpg`: a mask or a photograph).
     #[arg(long)]
     data: PathBuf,
     /// Which pipeline makes the predictions. `agent` (the default): exactly the agent's

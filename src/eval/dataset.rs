@@ -66,19 +66,28 @@ pub fn is_mask(img: &crate::image::Gray) -> bool {
 
 /// Which part of a sample a file name is, and its stem.
 fn classify_name(name: &str) -> Option<(&str, &'static str)> {
-    const PARTS: [(&str, &str); 7] = [
+    const PARTS: [(&str, &str); 9] = [
         (".left.png", "left"),
         (".left.jpg", "left"),
         (".right.png", "right"),
         (".right.jpg", "right"),
         (".floor.png", "floor"),
+        // `navcam segment`'s masks, and the usual names of masks beside their photographs.
+        (".mask.png", "floor"),
+        ("_mask.png", "floor"),
+        ("-mask.png", "floor"),
         (".disp.pfm", "disp"),
-        ("", "image"),
     ];
     let lower = name.to_ascii_lowercase();
     for (suffix, part) in PARTS {
-        if !suffix.is_empty() && lower.ends_with(suffix) {
-            return Some((&name[..name.len() - suffix.len()], part));
+        if lower.ends_with(suffix) {
+            let stem = &name[..name.len() - suffix.len()];
+            // `navcam segment` names the mask of `X.left.png` `X.left.mask.png`.
+            let stem = match stem.len().checked_sub(5) {
+                Some(i) if part == "floor" && stem[i..].eq_ignore_ascii_case(".left") => &stem[..i],
+                _ => stem,
+            };
+            return Some((stem, part));
         }
     }
     for ext in [".png", ".jpg", ".jpeg"] {
@@ -160,7 +169,30 @@ pub fn read_class_folders(dir: &Path) -> Result<Vec<Sample>, EvalError> {
                 "disp" => &mut s.disp,
                 _ => &mut s.image,
             };
-            *slot = Some(path);
+            if let Some(other) = slot.replace(path.clone()) {
+                // Which of the two is meant cannot be told by name: say so rather than pick.
+                let (a, b) = if other < path {
+                    (&other, &path)
+                } else {
+                    (&path, &other)
+                };
+                let what = match part {
+                    "left" => "left image",
+                    "right" => "right image",
+                    "floor" => "floor mask",
+                    "disp" => "disparity",
+                    _ => "plain image",
+                };
+                return Err(EvalError::Sample {
+                    id: stem.to_owned(),
+                    reason: format!(
+                        "{} and {} are both its {what}; name a photograph's floor mask \
+                         {stem}.floor.png (or {stem}.mask.png, {stem}_mask.png)",
+                        a.display(),
+                        b.display()
+                    ),
+                });
+            }
         }
         samples.extend(by_id.into_values());
     }
@@ -218,6 +250,40 @@ mod tests {
         let s = read_class_folders(d.path()).unwrap();
         let got: Vec<(&str, Label)> = s.iter().map(|s| (s.id.as_str(), s.label)).collect();
         assert_eq!(got, [("a", Label::Left), ("b", Label::Straight)]);
+    }
+
+    #[test]
+    fn masks_beside_photographs_pair_by_their_usual_names() {
+        let d = tempfile::tempdir().unwrap();
+        std::fs::create_dir(d.path().join("Right")).unwrap();
+        for f in [
+            "Right/a.jpg",
+            "Right/a_mask.png",
+            "Right/b.png",
+            "Right/b-MASK.png",
+            "Right/c.left.png",
+            "Right/c.left.mask.png",
+            "Right/d.jpg",
+            "Right/d.mask.png",
+        ] {
+            std::fs::write(d.path().join(f), b"").unwrap();
+        }
+        let s = read_class_folders(d.path()).unwrap();
+        let ids: Vec<&str> = s.iter().map(|s| s.id.as_str()).collect();
+        assert_eq!(ids, ["a", "b", "c", "d"]);
+        for s in &s {
+            assert!(s.floor.is_some() && s.left_image().is_some(), "{s:?}");
+            assert_ne!(s.floor.as_ref(), s.left_image());
+        }
+        // A photograph and a mask under one name with nothing to tell them apart: an error
+        // naming both, not a silent pick.
+        std::fs::write(d.path().join("Right/e.jpg"), b"").unwrap();
+        std::fs::write(d.path().join("Right/e.png"), b"").unwrap();
+        let err = read_class_folders(d.path()).unwrap_err().to_string();
+        assert!(
+            err.contains("e.jpg") && err.contains("e.png") && err.contains("e.floor.png"),
+            "{err}"
+        );
     }
 
     #[test]
