@@ -958,11 +958,11 @@ fn eval_redraws_masks_of_another_camera_as_the_products_camera_sees_the_floor() 
         "--data",
         other.to_str().unwrap(),
         "--pipeline",
-        "agent",
+        "rgb",
         "--camera",
         tall,
     ]);
-    assert!(err.contains("--camera") && err.contains("agent"), "{err}");
+    assert!(err.contains("--camera") && err.contains("rgb"), "{err}");
     // A camera that cannot see the floor is refused by name.
     let err = failing(&[
         "eval",

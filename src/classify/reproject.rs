@@ -24,7 +24,8 @@ const ABOVE_HORIZON: u32 = u32::MAX;
 
 /// Redraws masks of the camera `from` as the rig `to` sees the floor.
 pub struct FloorWarp {
-    from: CameraSpec,
+    /// The data's camera, at any size of its frame (scaled to each source's).
+    from: Rig,
     to: Rig,
     /// The source size the table is built for.
     source: (usize, usize),
@@ -36,9 +37,15 @@ pub struct FloorWarp {
 impl FloorWarp {
     /// A warp from masks of camera `from` (any size of its 4:3 frame) to `to`'s frame.
     pub fn new(from: CameraSpec, to: &Rig) -> FloorWarp {
+        FloorWarp::between(&from.rig(to.width, to.height), to)
+    }
+
+    /// A warp from masks of the rig `from` (at any size of its frame: its intrinsics are scaled
+    /// to the mask's) to `to`'s frame.
+    pub fn between(from: &Rig, to: &Rig) -> FloorWarp {
         let n = to.width as usize * to.height as usize;
         FloorWarp {
-            from,
+            from: from.clone(),
             to: to.clone(),
             source: (0, 0),
             table: vec![ABOVE_HORIZON; n],
@@ -68,7 +75,7 @@ impl FloorWarp {
             self.table.fill(ABOVE_HORIZON);
             return;
         }
-        let from = self.from.rig(w as u32, h as u32);
+        let from = self.from.scaled_to(w as u32, h as u32);
         let tw = self.to.width as usize;
         for (k, slot) in self.table.iter_mut().enumerate() {
             let (u, v) = ((k % tw) as f64, (k / tw) as f64);

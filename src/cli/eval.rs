@@ -67,7 +67,8 @@ pub struct Args {
     /// The camera the data was recorded with, when it is not the product's (0.95 m up, pitched
     /// 25 deg down, 61 deg wide at 4:3): `height=M,pitch=DEG,hfov=DEG`, any of the three. The
     /// masks (ground truth or segmented) are redrawn as the product's camera sees the same floor
-    /// before they are classified. For the mask and segmenter pipelines.
+    /// before they are classified. For the agent (whose stereo also uses the camera), mask and
+    /// segmenter pipelines.
     #[arg(long, default_value = "height=0.95,pitch=25,hfov=61")]
     camera: CameraSpec,
     /// The classes predicted and scored: `auto` (all four if any sample is Blocked, else Left,
@@ -179,10 +180,10 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     // The layout matters (and is reported) only for pipelines that read masks or photographs.
     let layout = pipeline_kind.reads_masks().then_some(args.layout);
     let camera = (!args.camera.is_product()).then_some(args.camera);
-    if camera.is_some() && !pipeline_kind.reads_masks() {
+    if camera.is_some() && pipeline_kind.cnn_input().is_some() {
         anyhow::bail!(
             "--camera redraws floor masks, which pipeline {pipeline_kind} does not read \
-             (it is for the mask and segmenter pipelines)"
+             (it is for the agent, mask and segmenter pipelines)"
         );
     }
     let mut pipeline = eval::build(pipeline_kind, &config)

@@ -164,6 +164,11 @@ struct DriveArgs {
     /// `--policy agent`: the agent's configuration (models, stereo, decide).
     #[arg(long)]
     config: Option<std::path::PathBuf>,
+    /// Drive with another camera than the product's: `height=M,pitch=DEG,hfov=DEG` (see `sim
+    /// dataset --help`); the agent's classifier then reads its masks redrawn for the product's
+    /// camera.
+    #[arg(long, default_value = "height=0.95,pitch=25,hfov=61")]
+    camera: navcam::rig::CameraSpec,
 }
 
 #[derive(clap::Args)]
@@ -273,7 +278,7 @@ fn run_drive(a: DriveArgs) -> anyhow::Result<ExitCode> {
     if a.step <= 0.0 || a.step > 1.0 {
         bail!("--step {} m is outside (0, 1]", a.step);
     }
-    let rig = rig_of(a.size);
+    let rig = a.camera.rig(320, 240).scaled_to(a.size.0, a.size.1);
     let dc = DriveConfig {
         moves: a.moves,
         camera_effects: !a.clean,

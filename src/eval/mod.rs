@@ -307,8 +307,13 @@ pub fn build(kind: PipelineKind, config: &PipelineConfig) -> Result<Box<dyn Pipe
             use crate::agent::build::{Models, build};
             let mut cfg = config.agent.clone();
             cfg.models.classifier = config.classifier_model.clone();
-            let rig =
-                crate::rig::Rig::default().scaled_to(cfg.capture.out_width, cfg.capture.out_height);
+            // The data's camera (`--camera`): the agent's stereo and geometry use it, and its
+            // classifier reads the masks redrawn for the product's camera.
+            let rig = config
+                .masks
+                .camera
+                .rig(320, 240)
+                .scaled_to(cfg.capture.out_width, cfg.capture.out_height);
             let (perceiver, decider) =
                 build(&cfg, &rig, None, Models::IfPresent).map_err(|e| EvalError::Build {
                     pipeline: "agent",
