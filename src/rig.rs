@@ -221,25 +221,6 @@ impl CameraSpec {
     pub fn is_product(&self) -> bool {
         *self == CameraSpec::default()
     }
-
-    /// How `rig`'s camera sits (its pitch, height and horizontal field of view).
-    pub fn of(rig: &Rig) -> CameraSpec {
-        CameraSpec {
-            height_m: rig.height_m,
-            pitch_deg: rig.pitch_deg,
-            hfov_deg: rig.hfov_deg(),
-        }
-    }
-
-    /// Whether this camera sees the floor as the product's does within a centimetre of height,
-    /// a quarter of a degree of pitch and a degree of field of view (what a calibration or a
-    /// mount's tolerance moves), so its masks may be read as they are.
-    pub fn is_near_product(&self) -> bool {
-        let p = CameraSpec::default();
-        (self.height_m - p.height_m).abs() <= 0.01
-            && (self.pitch_deg - p.pitch_deg).abs() <= 0.25
-            && (self.hfov_deg - p.hfov_deg).abs() <= 1.0
-    }
 }
 
 impl std::str::FromStr for CameraSpec {

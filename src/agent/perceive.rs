@@ -2,20 +2,18 @@
 //!
 //! rectify (calibrated cameras only) -> grey -> stereo (disparity, floor, free space, nearest
 //! obstacle) -> floor mask for the classifier (from the segmenter, from stereo, or both) ->
-//! direction classifier (the mask redrawn as the product's camera sees the floor first when the
-//! rig's camera sits otherwise: [`crate::classify::reproject`]). Every buffer is allocated in [`Perceiver::new`]; the per-frame path
+//! direction classifier. Every buffer is allocated in [`Perceiver::new`]; the per-frame path
 //! only writes into them (tract's inference is the one measured exception). A failing stage
 //! gives a perception without that part (the decision stage then stops or falls back) and
 //! the error is kept for the log, so a bad model or a broken frame never leaves the robot
 //! moving on stale information.
 
 use crate::calib::Rectifier;
-use crate::classify::reproject::FloorWarp;
 use crate::classify::{Classifier, Probabilities};
 use crate::decide::{Perception, StereoView};
 use crate::image::{FloatMap, Gray, Rgb, halve, rgb_to_gray};
 use crate::memory::{BoundaryFinder, MemoryParams};
-use crate::rig::{CameraSpec, Rig};
+use crate::rig::Rig;
 use crate::source::StereoFrame;
 use crate::stereo::pipeline::{PipelineConfig, StereoPipeline};
 use serde::{Deserialize, Serialize};
@@ -114,9 +112,6 @@ pub struct Perceiver {
     gray: (Gray, Gray),
     seg_mask: Gray,
     mask: Gray,
-    /// A rig whose camera sits otherwise than the product's: its masks are redrawn as the
-    /// product's camera sees the floor before the classifier (trained on that view) reads them.
-    warp: Option<FloorWarp>,
     /// Where the floor ends in the mask (for the decider's obstacle memory).
     boundary: BoundaryFinder,
     // Last frame's results.
@@ -226,8 +221,6 @@ impl Perceiver {
             gray: (Gray::new(w, h), Gray::new(w, h)),
             seg_mask: Gray::new(w, h),
             mask: Gray::new(w, h),
-            warp: (!CameraSpec::of(rig).is_near_product())
-                .then(|| FloorWarp::between(rig, &Rig::default())),
             boundary: BoundaryFinder::new(rig, MemoryParams::default()),
             probs: None,
             stereo_view: None,
@@ -399,11 +392,7 @@ impl Perceiver {
         let allocs0 = crate::alloc_count::allocations();
         if have_mask {
             if let Some(c) = self.classifier.as_mut() {
-                let input = match self.warp.as_mut() {
-                    Some(w) => w.warp(&self.mask),
-                    None => &self.mask,
-                };
-                match c.classify(input) {
+                match c.classify(&self.mask) {
                     Ok(p) if p.iter().all(|v| v.is_finite()) => self.probs = Some(p),
                     Ok(_) => self.note(PerceiveError::Classify("non-finite output".into())),
                     Err(e) => self.note(PerceiveError::Classify(e.to_string())),

@@ -67,8 +67,8 @@ pub struct Args {
     /// The camera the data was recorded with, when it is not the product's (0.95 m up, pitched
     /// 25 deg down, 61 deg wide at 4:3): `height=M,pitch=DEG,hfov=DEG`, any of the three. The
     /// masks (ground truth or segmented) are redrawn as the product's camera sees the same floor
-    /// before they are classified. For the agent (whose stereo also uses the camera), mask and
-    /// segmenter pipelines.
+    /// before they are classified. For the mask and segmenter pipelines, and the agent (its
+    /// stereo and geometry use the camera; its classifier reads the masks as they are).
     #[arg(long, default_value = "height=0.95,pitch=25,hfov=61")]
     camera: CameraSpec,
     /// The classes predicted and scored: `auto` (all four if any sample is Blocked, else Left,

@@ -165,8 +165,8 @@ struct DriveArgs {
     #[arg(long)]
     config: Option<std::path::PathBuf>,
     /// Drive with another camera than the product's: `height=M,pitch=DEG,hfov=DEG` (see `sim
-    /// dataset --help`); the agent's classifier then reads its masks redrawn for the product's
-    /// camera.
+    /// dataset --help`). The agent's stereo and geometry use that camera; its classifier reads
+    /// the masks as they are.
     #[arg(long, default_value = "height=0.95,pitch=25,hfov=61")]
     camera: navcam::rig::CameraSpec,
 }

@@ -307,8 +307,9 @@ pub fn build(kind: PipelineKind, config: &PipelineConfig) -> Result<Box<dyn Pipe
             use crate::agent::build::{Models, build};
             let mut cfg = config.agent.clone();
             cfg.models.classifier = config.classifier_model.clone();
-            // The data's camera (`--camera`): the agent's stereo and geometry use it, and its
-            // classifier reads the masks redrawn for the product's camera.
+            // The data's camera (`--camera`): the agent's stereo and geometry use it; its
+            // classifier reads its masks as they are (redrawing them for the product's camera
+            // scored better open loop but collided more in closed loop: models/README.md).
             let rig = config
                 .masks
                 .camera
