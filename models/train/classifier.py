@@ -102,7 +102,7 @@ def main(argv: list[str] | None = None) -> int:
         "--floor",
         choices=FLOORS,
         default="auto",
-        help="which mask value is the floor: white (navcam's), black (the thesis's) or auto (decided per data set by the masks' top tenth)",
+        help="which mask value is the floor: white (navcam's), black (the thesis's) or auto (decided per data set: a mask whose top tenth is whiter than its bottom tenth is floor black)",
     )
     ap.add_argument("--out", type=Path, required=True, help="the int8 ONNX model to write")
     ap.add_argument("--float-out", type=Path, help="the float ONNX model (default: OUT with _float)")

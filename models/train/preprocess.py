@@ -99,24 +99,31 @@ def load_gray(path: Path) -> np.ndarray:
 FLOORS = ("auto", "white", "black")
 
 
-def top_is_white(mask: np.ndarray) -> bool:
-    """Whether over half the pixels of the mask's top tenth (at least one row) are >= 128."""
+def looks_floor_black(mask: np.ndarray) -> bool:
+    """As Rust's `looks_floor_black` (`src/classify/polarity.rs`): the mask's top tenth (at least
+    one row) whiter (>= 128) than its bottom tenth by over 5 % of their pixels, or, the two about
+    as white, its top tenth over half white."""
     h, w = mask.shape
     if h == 0 or w == 0:
         return False
     rows = -(-h // 10)
-    return int((mask[:rows] >= 128).sum()) * 2 > rows * w
+    top = float((mask[:rows] >= 128).mean())
+    bottom = float((mask[h - rows :] >= 128).mean())
+    if abs(top - bottom) > 0.05:
+        return top > bottom
+    return top > 0.5
 
 
 def make_floor_white(mask: np.ndarray, floor: str = "auto") -> tuple[np.ndarray, str]:
     """`mask` made floor white, as Rust's `MaskPolarity::apply` (`src/classify/polarity.rs`):
-    the thesis drew its masks floor black (its figure 4.14). `floor="auto"` calls a mask whose
-    top tenth is mostly white floor black (a camera looking ahead sees walls there, not floor).
+    the thesis drew its masks floor black (its figure 4.14). `floor="auto"` calls a mask floor
+    black when its top tenth is whiter than its bottom tenth (a camera looking ahead sees walls at
+    the top, the floor before the robot at the bottom; `looks_floor_black`).
     Returns the mask and the polarity it was read with ("white" or "black")."""
     if floor not in FLOORS:
         raise ValueError(f"floor must be one of {FLOORS}, not {floor!r}")
     if floor == "auto":
-        floor = "black" if top_is_white(mask) else "white"
+        floor = "black" if looks_floor_black(mask) else "white"
     return (255 - mask if floor == "black" else mask), floor
 
 
@@ -126,7 +133,7 @@ def vote_floor(paths: list[Path], floor: str = "auto", max_masks: int = 64) -> s
     if floor != "auto":
         return floor
     n = min(len(paths), max_masks)
-    black = sum(top_is_white(load_gray(paths[i * len(paths) // n])) for i in range(n))
+    black = sum(looks_floor_black(load_gray(paths[i * len(paths) // n])) for i in range(n))
     return "black" if black * 2 > n else "white"
 
 

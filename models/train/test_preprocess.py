@@ -40,6 +40,12 @@ class Preprocess(unittest.TestCase):
         # No floor at all reads as no floor in either polarity.
         for wall in (np.zeros((10, 10), np.uint8), np.full((10, 10), 255, np.uint8)):
             self.assertEqual(int(make_floor_white(wall)[0].max()), 0)
+        # Floor reaching the top (a steep, wide camera): told by the bottom tenth.
+        hall = np.full((30, 40), 255, np.uint8)
+        hall[0] = 0
+        hall[1, :10] = 0
+        self.assertEqual(make_floor_white(hall)[1], "white")
+        self.assertEqual(make_floor_white(255 - hall)[1], "black")
         # The committed fixture: its top tenth has no floor, so it is floor white as it is.
         fixture = load_gray(FIXTURES / "standin_320x240.png")
         self.assertEqual(make_floor_white(fixture)[1], "white")

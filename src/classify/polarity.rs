@@ -5,16 +5,20 @@
 //! black and the other categories in white" (its section 4.3, figure 4.14). A mask of the wrong
 //! polarity reads as its own negative: open floor as a wall and the walls as floor.
 //!
-//! [`MaskPolarity::Auto`] tells the two apart by the mask's **top tenth**: a camera looking
-//! ahead over the floor sees walls, furniture and doorways there, almost never floor (the
-//! product's rig looks 25 deg down with a 48 deg vertical field, so its top row meets the floor
-//! ~54 m away; on the 8,400 masks of test-v2, test-v3, fit-v1 and big-v1 the floor's share of the
-//! top tenth is at most 15 %). So the majority value of the top tenth is "not floor": a mask
-//! whose top tenth is mostly white is floor-black and is inverted. A mask with no floor at all
-//! (a wall filling the view, Blocked) is read right either way; only a mask whose floor fills
-//! its top tenth (a camera looking down at an empty floor) would be misread, as no floor, which
-//! makes the robot stop rather than move.
-//!
+//! [`MaskPolarity::Auto`] tells the two apart by the mask's **top and bottom tenths**: a camera
+//! looking ahead over the floor sees walls, furniture and doorways at the top of its view and the
+//! floor before the robot at the bottom, so in a floor-white mask the top tenth is darker than the
+//! bottom tenth, and in a floor-black one lighter. A mask whose top tenth is whiter than its
+//! bottom tenth (by over 5 % of their pixels) is floor-black and is inverted; where the two are
+//! as white as each other (a wall filling the view, or open floor in both), the top tenth alone
+//! decides: mostly white there, floor black. On the product's rig the floor's share of the top
+//! tenth is at most 15 % (8,400 masks of test-v2, test-v3, fit-v1 and big-v1), but a steep, wide
+//! camera sees floor there too (1.2 m up, pitched 35 deg, 70 deg wide: up to 73 %, over half in 5
+//! of 2,000 masks); the two-tenths rule reads all of those, and their negatives, right (the top
+//! tenth alone misread those 5). A mask with no floor at all (Blocked) is read right either
+//! way; one that is floor from top to bottom would be read as no floor, which makes the robot
+//! stop rather than move.
+
 //! [`MaskPolarity::apply`] inverts in place, with no allocation; `navcam eval` decides once per
 //! data set ([`MaskPolarity::vote`]) and `navcam classify` per mask.
 
@@ -24,7 +28,7 @@ use crate::image::Gray;
 /// `segment --truth`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum MaskPolarity {
-    /// Told by the mask's top tenth (mostly white there: floor black).
+    /// Told by the mask's top and bottom tenths (the top whiter: floor black).
     #[default]
     Auto,
     /// Floor white (>= 128), the rest black: navcam's masks.
@@ -45,11 +49,11 @@ impl MaskPolarity {
         }
     }
 
-    /// The polarity `mask` is read with: `Auto` resolved by its top tenth, the others as they
-    /// are.
+    /// The polarity `mask` is read with: `Auto` resolved by its top and bottom tenths, the
+    /// others as they are.
     pub fn resolve(self, mask: &Gray) -> MaskPolarity {
         match self {
-            MaskPolarity::Auto if top_is_white(mask) => MaskPolarity::Black,
+            MaskPolarity::Auto if looks_floor_black(mask) => MaskPolarity::Black,
             MaskPolarity::Auto => MaskPolarity::White,
             other => other,
         }
@@ -74,7 +78,7 @@ impl MaskPolarity {
         let (mut black, mut n) = (0, 0);
         for m in masks {
             n += 1;
-            black += usize::from(top_is_white(m));
+            black += usize::from(looks_floor_black(m));
         }
         match self {
             MaskPolarity::Auto if black * 2 > n => (MaskPolarity::Black, black, n),
@@ -102,17 +106,27 @@ impl std::fmt::Display for MaskPolarity {
     }
 }
 
-/// Whether over half the pixels of `mask`'s top tenth (at least one row) are white (>= 128).
-fn top_is_white(mask: &Gray) -> bool {
+/// Whether `mask` looks floor black: its top tenth (at least one row) whiter (>= 128) than its
+/// bottom tenth by over 5 % of their pixels, or, the two about as white, its top tenth over half
+/// white.
+fn looks_floor_black(mask: &Gray) -> bool {
     let (w, h) = mask.size();
     if w == 0 || h == 0 {
         return false;
     }
     let rows = h.div_ceil(10);
-    let white: usize = (0..rows)
-        .map(|y| mask.row(y).iter().filter(|&&v| v >= 128).count())
-        .sum();
-    white * 2 > rows * w
+    let white = |range: std::ops::Range<usize>| -> f64 {
+        let n: usize = range
+            .map(|y| mask.row(y).iter().filter(|&&v| v >= 128).count())
+            .sum();
+        n as f64 / (rows * w) as f64
+    };
+    let (top, bottom) = (white(0..rows), white(h - rows..h));
+    if (top - bottom).abs() > 0.05 {
+        top > bottom
+    } else {
+        top > 0.5
+    }
 }
 
 #[cfg(test)]
@@ -146,6 +160,21 @@ mod tests {
         let mut same = white.clone();
         assert_eq!(MaskPolarity::Auto.apply(&mut same), MaskPolarity::White);
         assert_eq!(same, white);
+    }
+
+    #[test]
+    fn floor_reaching_the_top_is_told_by_the_bottom() {
+        // A steep, wide camera down an open hall: floor over most of the top tenth too, a wall
+        // strip at the very top. The top tenth alone would call it floor black.
+        let mut hall = Gray::filled(40, 30, 255);
+        hall.row_mut(0)[..].fill(0);
+        hall.row_mut(1)[..10].fill(0);
+        let mut m = hall.clone();
+        assert_eq!(MaskPolarity::Auto.apply(&mut m), MaskPolarity::White);
+        assert_eq!(m, hall);
+        let mut m = negative(&hall);
+        assert_eq!(MaskPolarity::Auto.apply(&mut m), MaskPolarity::Black);
+        assert_eq!(m, hall);
     }
 
     #[test]

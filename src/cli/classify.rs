@@ -46,8 +46,8 @@ pub struct Args {
     #[arg(long, default_value = "auto")]
     layout: MaskLayout,
     /// Which value marks the floor: white (navcam's masks), black (the thesis's) or auto
-    /// (told per mask: one whose top tenth is mostly white is floor black; see `navcam eval
-    /// --help`).
+    /// (told per mask: one whose top tenth is whiter than its bottom tenth is floor black; see
+    /// `navcam eval --help`).
     #[arg(long, default_value = "auto")]
     floor: MaskPolarity,
     /// The camera the masks were recorded with, when it is not the product's:

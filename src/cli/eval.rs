@@ -60,8 +60,9 @@ pub struct Args {
     layout: MaskLayout,
     /// Which value marks the floor in the ground-truth masks (mask-gt, mask-geom, mask-fused):
     /// `white` (navcam's masks), `black` (the thesis's, its figure 4.14) or `auto` (decided once
-    /// for the data set by the majority of up to 64 masks: a mask whose top tenth is mostly
-    /// white is floor black, since a camera looking ahead sees walls there, not floor).
+    /// for the data set by the majority of up to 64 masks: a mask whose top tenth is whiter than
+    /// its bottom tenth is floor black, since a camera looking ahead sees walls at the top and
+    /// the floor before the robot at the bottom).
     #[arg(long, default_value = "auto")]
     floor: MaskPolarity,
     /// The camera the data was recorded with, when it is not the product's (0.95 m up, pitched
