@@ -589,7 +589,9 @@ fn free_text(free: &FreeSpace) -> String {
 
 /// Where the mask and segmenter pipelines get their masks: the ground-truth mask (made floor
 /// white, [`MaskPolarity`]), or with a segmenter its mask of the left image (the photograph
-/// fitted to the frame first), either read as the rig's whole frame ([`MaskLayout`]).
+/// fitted to the frame first), either read as the camera's whole frame ([`MaskLayout`]) and,
+/// for another camera than the product's, redrawn as the product's camera sees the floor
+/// ([`FloorWarp`]).
 struct MaskReader {
     segmenter: Option<Segmenter>,
     fitter: FrameFitter,
