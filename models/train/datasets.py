@@ -29,8 +29,10 @@ from pathlib import Path
 LABELS = ("Left", "Straight", "Right", "Blocked")
 MASK_KEYS = ("floor", "floor_mask", "gt_floor", "gt.floor", "ground_truth.floor", "truth.floor")
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
+# Names of a floor mask beside its sample's images (as `navcam eval` reads them).
+MASK_SUFFIXES = (".floor.png", ".mask.png", "_mask.png", "-mask.png")
 # File name endings of a sample's parts that are not plain images.
-PART_SUFFIXES = (".left.png", ".right.png", ".floor.png", ".disp.pfm", ".left.jpg", ".right.jpg")
+PART_SUFFIXES = (".left.png", ".right.png", ".disp.pfm", ".left.jpg", ".right.jpg") + MASK_SUFFIXES
 
 
 @dataclass(frozen=True)
@@ -62,8 +64,17 @@ def label_index(name: str) -> int:
     raise ValueError(f"unknown label {name!r} (expected one of {LABELS})")
 
 
+def class_folder(d: Path, label: str) -> Path | None:
+    """`d`'s folder of `label`, named in any case (`Left`, `left`, `LEFT`), as `navcam eval`."""
+    if (d / label).is_dir():
+        return d / label
+    if not d.is_dir():
+        return None
+    return next((p for p in sorted(d.iterdir()) if p.is_dir() and p.name.lower() == label.lower()), None)
+
+
 def is_class_folders(d: Path) -> bool:
-    return any((d / l).is_dir() for l in LABELS)
+    return any(class_folder(d, l) is not None for l in LABELS)
 
 
 def sim_records(d: Path) -> dict[str, tuple[int | None, tuple[float, ...] | None]]:
@@ -94,8 +105,9 @@ def sim_records(d: Path) -> dict[str, tuple[int | None, tuple[float, ...] | None
 
 
 def load_class_folders(d: Path, masks: str = "floor", report: LoadReport | None = None) -> LoadReport:
-    """Samples of `d/{Left,Straight,Right,Blocked}/`. `masks="floor"` takes `*.floor.png`;
-    `masks="plain"` takes plain images (not `.left/.right/.floor` parts) as masks themselves.
+    """Samples of `d/{Left,Straight,Right,Blocked}/` (folder names in any case). `masks="floor"`
+    takes `*.floor.png` (or `*.mask.png`, `*_mask.png`, `*-mask.png`); `masks="plain"` takes
+    plain images (not `.left/.right` parts or masks of that name) as masks themselves.
     Samples of one simulated world share a group (see `sim_records`)."""
     report = report or LoadReport()
     if not is_class_folders(d):
@@ -109,16 +121,19 @@ def load_class_folders(d: Path, masks: str = "floor", report: LoadReport | None 
     def free(p: Path) -> tuple[float, ...] | None:
         return records.get(f"{p.parent.name}/{p.name}", (None, None))[1]
     for i, name in enumerate(LABELS):
-        folder = d / name
-        if not folder.is_dir():
+        folder = class_folder(d, name)
+        if folder is None:
             continue
         for p in sorted(folder.iterdir()):
             n = p.name.lower()
             if masks == "floor":
-                if n.endswith(".floor.png"):
+                if n.endswith(MASK_SUFFIXES):
                     report.samples.append(Sample(p, i, group(p), free(p)))
-                elif n.endswith(".left.png") and not p.with_name(p.name[: -len(".left.png")] + ".floor.png").exists():
-                    report.skip("class-folder sample without a .floor.png mask")
+                elif n.endswith(".left.png"):
+                    stem = p.name[: -len(".left.png")]
+                    names = [stem + s for s in MASK_SUFFIXES] + [stem + ".left.mask.png"]
+                    if not any(p.with_name(m).exists() for m in names):
+                        report.skip("class-folder sample without a .floor.png mask")
             elif masks == "plain":
                 if n.endswith(IMAGE_SUFFIXES) and not n.endswith(PART_SUFFIXES):
                     report.samples.append(Sample(p, i, group(p)))

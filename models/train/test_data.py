@@ -37,6 +37,26 @@ class Loaders(unittest.TestCase):
             plain = datasets.load_class_folders(d, masks="plain")
             self.assertEqual([s.mask.name for s in plain.samples], ["photo.png"])
 
+    def test_masks_beside_photographs_and_folders_in_any_case(self) -> None:
+        with tempfile.TemporaryDirectory() as d:
+            d = Path(d)
+            m = np.zeros((240, 320))
+            write_mask(d / "left" / "a.png", m)
+            write_mask(d / "left" / "a_mask.png", m)
+            write_mask(d / "STRAIGHT" / "b.left.png", m)
+            write_mask(d / "STRAIGHT" / "b.left.mask.png", m)
+            write_mask(d / "STRAIGHT" / "c.jpg", m)
+            write_mask(d / "STRAIGHT" / "c-mask.png", m)
+            self.assertTrue(datasets.is_class_folders(d))
+            rep = datasets.load_class_folders(d)
+            self.assertEqual(
+                [(s.mask.name, s.label) for s in rep.samples],
+                [("a_mask.png", 0), ("b.left.mask.png", 1), ("c-mask.png", 1)],
+            )
+            self.assertEqual(sum(rep.skipped.values()), 0)
+            plain = datasets.load_class_folders(d, masks="plain")
+            self.assertEqual([s.mask.name for s in plain.samples], ["a.png", "c.jpg"])
+
     def test_sim_dataset_groups_by_world(self) -> None:
         with tempfile.TemporaryDirectory() as d:
             d = Path(d)
