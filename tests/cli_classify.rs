@@ -973,3 +973,52 @@ fn eval_redraws_masks_of_another_camera_as_the_products_camera_sees_the_floor() 
     ]);
     assert!(err.contains("sees no floor"), "{err}");
 }
+
+#[test]
+fn eval_removes_specks_from_noisy_masks() {
+    // The held-out masks with 2 % salt-and-pepper noise (a deterministic generator), as masks
+    // drawn by another segmenter or a label tool come: the geometry reads pepper in the floor
+    // as obstacles' feet. Despeckled (the default), mask-geom predicts what it does on the
+    // clean masks; with --speckle 0 it does not.
+    let sim = data("classify/sim");
+    let dir = tempfile::tempdir().unwrap();
+    let mut state = 0x2545_f491_u32;
+    for label in ["Left", "Straight", "Right", "Blocked"] {
+        std::fs::create_dir(dir.path().join(label)).unwrap();
+        for e in std::fs::read_dir(sim.join(label)).unwrap().flatten() {
+            let mut m = navcam::imageio::read_gray(&e.path()).unwrap();
+            for v in m.data_mut() {
+                state ^= state << 13;
+                state ^= state >> 17;
+                state ^= state << 5;
+                match state % 100 {
+                    0 => *v = 0,
+                    1 => *v = 255,
+                    _ => {}
+                }
+            }
+            navcam::imageio::write_gray(&dir.path().join(label).join(e.file_name()), &m).unwrap();
+        }
+    }
+    let predictions = |data: &std::path::Path, extra: &[&str]| -> Vec<String> {
+        let d = data.to_str().unwrap();
+        let mut args = vec!["eval", "--data", d, "--pipeline", "mask-geom", "--verbose"];
+        args.extend_from_slice(extra);
+        String::from_utf8_lossy(&navcam(&args).stdout)
+            .lines()
+            .filter(|l| l.contains('\t'))
+            .map(|l| l.split('\t').take(2).collect::<Vec<_>>().join(" "))
+            .collect()
+    };
+    let clean = predictions(&sim, &["--speckle", "0"]);
+    assert_eq!(clean.len(), 12);
+    let same = |rows: &[String]| rows.iter().zip(&clean).filter(|(a, b)| a == b).count();
+    let (cleaned, raw) = (
+        same(&predictions(dir.path(), &[])),
+        same(&predictions(dir.path(), &["--speckle", "0"])),
+    );
+    eprintln!("noisy masks agree with the clean ones: {cleaned} of 12 despeckled, {raw} raw");
+    assert!(cleaned >= 11 && cleaned >= raw + 3, "{cleaned} vs {raw}");
+    // The clean masks read the same with and without despeckling.
+    assert_eq!(predictions(&sim, &[]), clean);
+}

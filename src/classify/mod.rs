@@ -21,8 +21,9 @@
 //! [`layout`] redraws masks of another shape (a square crop, a squashed frame) as the rig's
 //! whole frame, which all three read; [`polarity`] makes floor-black masks (the thesis's)
 //! floor white; [`reproject`] redraws masks of another camera as the product's camera sees the
-//! floor.
+//! floor; [`despeckle`] removes specks from masks drawn elsewhere.
 
+pub mod despeckle;
 pub mod fusion;
 pub mod geometry;
 pub mod layout;

@@ -8,6 +8,7 @@
 //! gives the network's and the geometry's own labels.
 
 use anyhow::Context;
+use navcam::classify::despeckle::Despeckle;
 use navcam::classify::fusion::{DEFAULT_FUSION, Fusion, MaskSource};
 use navcam::classify::geometry::{GeometryParams, MaskGeometry};
 use navcam::classify::layout::{FrameFitter, MaskLayout};
@@ -54,6 +55,10 @@ pub struct Args {
     /// `height=M,pitch=DEG,hfov=DEG`, any of the three (see `navcam eval --help`).
     #[arg(long, default_value = "height=0.95,pitch=25,hfov=61")]
     camera: CameraSpec,
+    /// Regions of a mask under this many pixels, at 320x240, are specks and flipped first (see
+    /// `navcam eval --help`); 0 keeps every region.
+    #[arg(long, default_value_t = 30)]
+    speckle: usize,
     /// The classes the label is chosen from: `all`, or names joined by commas
     /// (`Left,Straight,Right` for the thesis's three classes); the probabilities printed are
     /// all four.
@@ -83,12 +88,17 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let mut fitter =
         FrameFitter::for_rig(args.layout, &args.camera.rig(product.width, product.height));
     let mut warp = (!args.camera.is_product()).then(|| FloorWarp::new(args.camera, &product));
+    let mut despeckle = (args.speckle > 0).then(|| Despeckle::new(args.speckle));
     for path in &args.images {
         let mut raw = read_mask(path)?;
         let floor = args.floor.apply(&mut raw);
         let (mask, layout) = fitter.fit(&raw);
         let mask = match warp.as_mut() {
             Some(w) => w.warp(mask),
+            None => mask,
+        };
+        let mask = match despeckle.as_mut() {
+            Some(d) => d.clean(mask),
             None => mask,
         };
         let net = classifier

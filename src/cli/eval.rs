@@ -72,6 +72,14 @@ pub struct Args {
     /// stereo and geometry use the camera; its classifier reads the masks as they are).
     #[arg(long, default_value = "height=0.95,pitch=25,hfov=61")]
     camera: CameraSpec,
+    /// Regions of a ground-truth mask under this many pixels, at 320x240, are specks and
+    /// flipped before the mask is read: small holes in the floor and small floor islands (a
+    /// non-floor region touching the frame's edge is kept). The default 30 removes
+    /// salt-and-pepper noise and blobs of about 6 px across, as small as a 10 cm object 4 m
+    /// away; larger values remove larger blobs but can erase a real small obstacle (250: a
+    /// 10 cm cube 1.5 m ahead). 0 keeps every region. For mask-gt, mask-geom, mask-fused.
+    #[arg(long, default_value_t = 30)]
+    speckle: usize,
     /// The classes predicted and scored: `auto` (all four if any sample is Blocked, else Left,
     /// Straight and Right, as the thesis's data), `all`, or names joined by commas
     /// (`Left,Straight,Right`). A pipeline's prediction is its most probable class among them;
@@ -176,6 +184,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             layout: args.layout,
             floor: floor.as_ref().map_or(MaskPolarity::Auto, |f| f.0),
             camera: args.camera,
+            speckle: args.speckle,
         },
     };
     // The layout matters (and is reported) only for pipelines that read masks or photographs.

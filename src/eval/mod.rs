@@ -13,6 +13,7 @@ pub mod render;
 
 pub use dataset::{Sample, read_class_folders};
 
+use crate::classify::despeckle::Despeckle;
 use crate::classify::fusion::{Fusion, FusionError, MaskSource};
 use crate::classify::geometry::{GeometryParams, MaskGeometry};
 use crate::classify::layout::{FrameFitter, MaskLayout};
@@ -285,6 +286,10 @@ pub struct MaskFormat {
     /// The camera the data was recorded with; masks of another than the product's are redrawn
     /// as the product's camera sees the floor ([`FloorWarp`]).
     pub camera: CameraSpec,
+    /// Regions of a ground-truth mask under this many pixels (at 320x240) are specks and
+    /// flipped ([`Despeckle`]; the segmenter's masks are read as they are); 0 keeps every
+    /// region.
+    pub speckle: usize,
 }
 
 impl Default for PipelineConfig {
@@ -591,13 +596,14 @@ fn free_text(free: &FreeSpace) -> String {
 /// white, [`MaskPolarity`]), or with a segmenter its mask of the left image (the photograph
 /// fitted to the frame first), either read as the camera's whole frame ([`MaskLayout`]) and,
 /// for another camera than the product's, redrawn as the product's camera sees the floor
-/// ([`FloorWarp`]).
+/// ([`FloorWarp`]); ground-truth masks are despeckled last ([`Despeckle`]).
 struct MaskReader {
     segmenter: Option<Segmenter>,
     fitter: FrameFitter,
     floor: MaskPolarity,
     /// For data of another camera than the product's.
     warp: Option<FloorWarp>,
+    despeckle: Option<Despeckle>,
     mask: Gray,
 }
 
@@ -610,6 +616,7 @@ impl MaskReader {
             fitter: FrameFitter::for_rig(format.layout, &camera),
             floor: format.floor,
             warp: (!format.camera.is_product()).then(|| FloorWarp::new(format.camera, &product)),
+            despeckle: (format.speckle > 0).then(|| Despeckle::new(format.speckle)),
             mask: Gray::default(),
         }
     }
@@ -632,8 +639,12 @@ impl MaskReader {
                 self.mask = read_mask(sample, pipeline)?;
                 self.floor.apply(&mut self.mask);
                 let frame = self.fitter.fit(&self.mask).0;
-                Ok(match self.warp.as_mut() {
+                let frame = match self.warp.as_mut() {
                     Some(w) => w.warp(frame),
+                    None => frame,
+                };
+                Ok(match self.despeckle.as_mut() {
+                    Some(d) => d.clean(frame),
                     None => frame,
                 })
             }
