@@ -1,5 +1,5 @@
 //! `navcam classify IMAGE... [--model M] [--fused [--fusion F]] [--layout L] [--floor P]
-//! [--camera C] [--classes C]`: runs the direction classifier on floor masks (floor white, or
+//! [--camera C] [--speckle PX] [--classes C]`: runs the direction classifier on floor masks (floor white, or
 //! floor black as the thesis drew them: [`navcam::classify::polarity`]; of another camera than
 //! the product's: [`navcam::classify::reproject`]) and prints one line per image: the label and
 //! the four probabilities (Left, Straight, Right, Blocked). With `--fused`, the label and

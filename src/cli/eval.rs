@@ -1,6 +1,6 @@
 //! `navcam eval --data DIR [--pipeline NAME] [--model M] [--segmenter M] [--config F]
-//! [--layout L] [--floor auto|white|black] [--camera height=M,pitch=DEG,hfov=DEG] [--classes C]
-//! [--confusion-png P]`: scores a pipeline
+//! [--layout L] [--floor auto|white|black] [--camera height=M,pitch=DEG,hfov=DEG] [--speckle PX]
+//! [--classes C] [--confusion-png P]`: scores a pipeline
 //! on labelled class folders. Prints accuracy, recall per class and the confusion matrix, writes
 //! the matrix as a PNG on request, and ends with one JSON line (`accuracy`, `per_class_recall`,
 //! `confusion`, `n`). Without `--pipeline`, the first sample decides: stereo pairs get the agent,
