@@ -1,11 +1,12 @@
 //! `navcam classify IMAGE... [--model M] [--fused [--fusion F]] [--layout L] [--floor P]
-//! [--camera C] [--speckle PX] [--classes C]`: runs the direction classifier on floor masks (floor white, or
-//! floor black as the thesis drew them: [`navcam::classify::polarity`]; of another camera than
-//! the product's: [`navcam::classify::reproject`]) and prints one line per image: the label and
-//! the four probabilities (Left, Straight, Right, Blocked). With `--fused`, the label and
-//! probabilities are the network's combined with the mask's geometry
-//! ([`navcam::classify::fusion`], as `navcam eval --pipeline mask-fused`), and the line also
-//! gives the network's and the geometry's own labels.
+//! [--camera C] [--speckle PX] [--classes C]`: runs the direction classifier on floor masks
+//! (floor white, or floor black as the thesis drew them: [`navcam::classify::polarity`]; of
+//! another camera than the product's: [`navcam::classify::reproject`]; specks removed first:
+//! [`navcam::classify::despeckle`]) and prints one line per image: the label and the four
+//! probabilities (Left, Straight, Right, Blocked). With `--fused`, the label and probabilities
+//! are the network's combined with the mask's geometry ([`navcam::classify::fusion`], as `navcam
+//! eval --pipeline mask-fused`), and the line also gives the network's and the geometry's own
+//! labels.
 
 use anyhow::Context;
 use navcam::classify::despeckle::Despeckle;
