@@ -1019,6 +1019,8 @@ fn eval_removes_specks_from_noisy_masks() {
     );
     eprintln!("noisy masks agree with the clean ones: {cleaned} of 12 despeckled, {raw} raw");
     assert!(cleaned >= 11 && cleaned >= raw + 3, "{cleaned} vs {raw}");
+    let (summary, _) = eval_json(&navcam(&["eval", "--data", dir.path().to_str().unwrap()]));
+    assert_eq!(summary["speckle"], 30);
     // The clean masks read the same with and without despeckling.
     assert_eq!(predictions(&sim, &[]), clean);
 }

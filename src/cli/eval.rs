@@ -235,6 +235,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     summary.floor = floor.map(|(f, _)| f.name());
     summary.classes = classes.to_string();
     summary.camera = camera.map(|c| c.to_string());
+    summary.speckle = pipeline_kind.reads_gt_masks().then_some(args.speckle);
     let acc = c.accuracy().unwrap_or(0.0);
     println!("accuracy {:.2} % ({} samples)", acc * 100.0, c.n());
     for l in Label::ALL {

@@ -779,6 +779,10 @@ pub struct Summary {
     /// the pipelines that read masks or photographs.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub camera: Option<String>,
+    /// The `--speckle` area the ground-truth masks were despeckled with, for the pipelines
+    /// that read them.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub speckle: Option<usize>,
     /// The value the ground-truth masks were read with as floor (`white` / `black`), for the
     /// pipelines that read them.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -801,6 +805,7 @@ impl Summary {
             floor: None,
             classes: LabelSet::ALL.to_string(),
             camera: None,
+            speckle: None,
         }
     }
 }
