@@ -21,13 +21,14 @@
 //! [`layout`] redraws masks of another shape (a square crop, a squashed frame) as the rig's
 //! whole frame, which all three read; [`polarity`] makes floor-black masks (the thesis's)
 //! floor white; [`reproject`] redraws masks of another camera as the product's camera sees the
-//! floor; [`despeckle`] removes specks from masks drawn elsewhere.
+//! floor; [`despeckle`] removes specks from masks drawn elsewhere; [`prepare`] chains them.
 
 pub mod despeckle;
 pub mod fusion;
 pub mod geometry;
 pub mod layout;
 pub mod polarity;
+pub mod prepare;
 pub mod reproject;
 
 use crate::image::{Gray, centre_square, resample_region_gray};

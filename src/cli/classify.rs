@@ -8,17 +8,14 @@
 //! eval --pipeline mask-fused`), and the line also gives the network's and the geometry's own
 //! labels.
 
+use super::mask_args::MaskArgs;
 use anyhow::Context;
-use navcam::classify::despeckle::Despeckle;
 use navcam::classify::fusion::{DEFAULT_FUSION, Fusion, MaskSource};
 use navcam::classify::geometry::{GeometryParams, MaskGeometry};
-use navcam::classify::layout::{FrameFitter, MaskLayout};
-use navcam::classify::polarity::MaskPolarity;
-use navcam::classify::reproject::FloorWarp;
+use navcam::classify::prepare::MaskPrep;
 use navcam::classify::{Classifier, DEFAULT_MODEL};
 use navcam::imageio::read_mask;
 use navcam::nav::{Label, LabelSet};
-use navcam::rig::CameraSpec;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -43,23 +40,8 @@ pub struct Args {
     /// The fusion weights for `--fused`.
     #[arg(long, default_value = DEFAULT_FUSION)]
     fusion: PathBuf,
-    /// How the masks lie on the rig's 4:3 frame: auto (the frame's aspect: the whole frame;
-    /// any other: a centred crop), frame, crop or squash (see `navcam eval --help`).
-    #[arg(long, default_value = "auto")]
-    layout: MaskLayout,
-    /// Which value marks the floor: white (navcam's masks), black (the thesis's) or auto
-    /// (told per mask: one whose top tenth is whiter than its bottom tenth is floor black; see
-    /// `navcam eval --help`).
-    #[arg(long, default_value = "auto")]
-    floor: MaskPolarity,
-    /// The camera the masks were recorded with, when it is not the product's:
-    /// `height=M,pitch=DEG,hfov=DEG`, any of the three (see `navcam eval --help`).
-    #[arg(long, default_value = "height=0.95,pitch=25,hfov=61")]
-    camera: CameraSpec,
-    /// Regions of a mask under this many pixels, at 320x240, are specks and flipped first (see
-    /// `navcam eval --help`); 0 keeps every region.
-    #[arg(long, default_value_t = 30)]
-    speckle: usize,
+    #[command(flatten)]
+    masks: MaskArgs,
     /// The classes the label is chosen from: `all`, or names joined by commas
     /// (`Left,Straight,Right` for the thesis's three classes); the probabilities printed are
     /// all four.
@@ -85,23 +67,10 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     } else {
         None
     };
-    let product = navcam::rig::Rig::default();
-    let mut fitter =
-        FrameFitter::for_rig(args.layout, &args.camera.rig(product.width, product.height));
-    let mut warp = (!args.camera.is_product()).then(|| FloorWarp::new(args.camera, &product));
-    let mut despeckle = (args.speckle > 0).then(|| Despeckle::new(args.speckle));
+    let mut prep = MaskPrep::new(args.masks.format(args.masks.floor));
     for path in &args.images {
         let mut raw = read_mask(path)?;
-        let floor = args.floor.apply(&mut raw);
-        let (mask, layout) = fitter.fit(&raw);
-        let mask = match warp.as_mut() {
-            Some(w) => w.warp(mask),
-            None => mask,
-        };
-        let mask = match despeckle.as_mut() {
-            Some(d) => d.clean(mask),
-            None => mask,
-        };
+        let (mask, layout, floor) = prep.ground_truth(&mut raw);
         let net = classifier
             .classify(mask)
             .with_context(|| format!("classifying {}", path.display()))?;

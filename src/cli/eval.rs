@@ -7,13 +7,13 @@
 //! floor masks (`*.floor.png` or plain black-and-white images) `mask-fused`, photographs
 //! `seg-fused` (the classifier and the mask's geometry combined).
 
+use super::mask_args::MaskArgs;
 use anyhow::Context;
 use navcam::classify::layout::MaskLayout;
 use navcam::classify::polarity::MaskPolarity;
 use navcam::config::Config;
-use navcam::eval::{self, MaskFormat, PipelineConfig, PipelineKind, Summary};
+use navcam::eval::{self, PipelineConfig, PipelineKind, Summary};
 use navcam::nav::{Label, LabelSet};
-use navcam::rig::CameraSpec;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -51,35 +51,8 @@ pub struct Args {
     /// The fusion weights of `mask-fused` / `seg-fused`.
     #[arg(long, default_value = navcam::classify::fusion::DEFAULT_FUSION)]
     fusion: PathBuf,
-    /// How the floor masks (and photographs) lie on the rig's 4:3 frame: `auto` (a mask of the
-    /// frame's aspect is the whole frame, any other a centred crop of it), `frame`, `crop` (a
-    /// centred crop with square pixels, such as the thesis's 101x101 squares: the frame is rebuilt
-    /// around it, its edges carried out) or `squash` (the whole frame resized to another aspect:
-    /// stretched back). For the mask and segmenter pipelines.
-    #[arg(long, default_value = "auto")]
-    layout: MaskLayout,
-    /// Which value marks the floor in the ground-truth masks (mask-gt, mask-geom, mask-fused):
-    /// `white` (navcam's masks), `black` (the thesis's, its figure 4.14) or `auto` (decided once
-    /// for the data set by the majority of up to 64 masks: a mask whose top tenth is whiter than
-    /// its bottom tenth is floor black, since a camera looking ahead sees walls at the top and
-    /// the floor before the robot at the bottom).
-    #[arg(long, default_value = "auto")]
-    floor: MaskPolarity,
-    /// The camera the data was recorded with, when it is not the product's (0.95 m up, pitched
-    /// 25 deg down, 61 deg wide at 4:3): `height=M,pitch=DEG,hfov=DEG`, any of the three. The
-    /// masks (ground truth or segmented) are redrawn as the product's camera sees the same floor
-    /// before they are classified. For the mask and segmenter pipelines, and the agent (its
-    /// stereo and geometry use the camera; its classifier reads the masks as they are).
-    #[arg(long, default_value = "height=0.95,pitch=25,hfov=61")]
-    camera: CameraSpec,
-    /// Regions of a ground-truth mask under this many pixels, at 320x240, are specks and
-    /// flipped before the mask is read: small holes in the floor and small floor islands (a
-    /// non-floor region touching the frame's edge is kept). The default 30 removes
-    /// salt-and-pepper noise and blobs of about 6 px across, as small as a 10 cm object 4 m
-    /// away; larger values remove larger blobs but can erase a real small obstacle (250: a
-    /// 10 cm cube 1.5 m ahead). 0 keeps every region. For mask-gt, mask-geom, mask-fused.
-    #[arg(long, default_value_t = 30)]
-    speckle: usize,
+    #[command(flatten)]
+    masks: MaskArgs,
     /// The classes predicted and scored: `auto` (all four if any sample is Blocked, else Left,
     /// Straight and Right, as the thesis's data), `all`, or names joined by commas
     /// (`Left,Straight,Right`). A pipeline's prediction is its most probable class among them;
@@ -157,8 +130,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     // Every ground-truth mask of the set is read with one polarity, decided here.
     let floor = if pipeline_kind.reads_gt_masks() {
         let (floor, votes, n) =
-            eval::vote_polarity(&samples, args.floor, 64, pipeline_kind.name())?;
-        Some(match (args.floor, n) {
+            eval::vote_polarity(&samples, args.masks.floor, 64, pipeline_kind.name())?;
+        Some(match (args.masks.floor, n) {
             (MaskPolarity::Auto, n) if n > 0 => (floor, format!("{votes} of {n} masks say so")),
             (MaskPolarity::Auto, _) => (floor, "no masks to tell by".to_owned()),
             _ => (floor, "as asked".to_owned()),
@@ -180,16 +153,13 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             .unwrap_or_else(|| agent.models.segmenter.clone()),
         agent,
         fusion: args.fusion.clone(),
-        masks: MaskFormat {
-            layout: args.layout,
-            floor: floor.as_ref().map_or(MaskPolarity::Auto, |f| f.0),
-            camera: args.camera,
-            speckle: args.speckle,
-        },
+        masks: args
+            .masks
+            .format(floor.as_ref().map_or(MaskPolarity::Auto, |f| f.0)),
     };
     // The layout matters (and is reported) only for pipelines that read masks or photographs.
-    let layout = pipeline_kind.reads_masks().then_some(args.layout);
-    let camera = (!args.camera.is_product()).then_some(args.camera);
+    let layout = pipeline_kind.reads_masks().then_some(args.masks.layout);
+    let camera = (!args.masks.camera.is_product()).then_some(args.masks.camera);
     if camera.is_some() && pipeline_kind.cnn_input().is_some() {
         anyhow::bail!(
             "--camera redraws floor masks, which pipeline {pipeline_kind} does not read \
@@ -235,7 +205,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     summary.floor = floor.map(|(f, _)| f.name());
     summary.classes = classes.to_string();
     summary.camera = camera.map(|c| c.to_string());
-    summary.speckle = pipeline_kind.reads_gt_masks().then_some(args.speckle);
+    summary.speckle = pipeline_kind.reads_gt_masks().then_some(args.masks.speckle);
     let acc = c.accuracy().unwrap_or(0.0);
     println!("accuracy {:.2} % ({} samples)", acc * 100.0, c.n());
     for l in Label::ALL {

@@ -11,6 +11,7 @@ pub mod disparity;
 pub mod doctor;
 pub mod eval;
 pub mod keygen;
+pub mod mask_args;
 pub mod robot_sim;
 pub mod run;
 pub mod segment;

@@ -13,17 +13,15 @@ pub mod render;
 
 pub use dataset::{Sample, read_class_folders};
 
-use crate::classify::despeckle::Despeckle;
 use crate::classify::fusion::{Fusion, FusionError, MaskSource};
 use crate::classify::geometry::{GeometryParams, MaskGeometry};
-use crate::classify::layout::{FrameFitter, MaskLayout};
 use crate::classify::polarity::MaskPolarity;
-use crate::classify::reproject::FloorWarp;
+pub use crate::classify::prepare::MaskFormat;
+use crate::classify::prepare::MaskPrep;
 use crate::classify::{Classifier, ClassifyError, NUM_CLASSES, Probabilities, top_label};
 use crate::image::Gray;
 use crate::imageio::{ImageIoError, read_rgb};
 use crate::nav::{FreeSpace, Label, LabelSet};
-use crate::rig::CameraSpec;
 use crate::segment::{SegmentError, Segmenter};
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -172,7 +170,7 @@ impl PipelineKind {
     }
 
     /// Whether the pipeline reads a floor mask (ground truth or the segmenter's), and so a
-    /// [`MaskLayout`].
+    /// [`crate::classify::layout::MaskLayout`].
     pub fn reads_masks(self) -> bool {
         !matches!(self, PipelineKind::Agent) && self.cnn_input().is_none()
     }
@@ -273,23 +271,6 @@ pub struct PipelineConfig {
     pub fusion: PathBuf,
     /// How the mask and segmenter pipelines read their masks.
     pub masks: MaskFormat,
-}
-
-/// How the mask and segmenter pipelines read their masks.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct MaskFormat {
-    /// Where the masks (and photographs) lie on the camera's frame.
-    pub layout: MaskLayout,
-    /// Which value marks the floor in ground-truth masks (`Auto`: told per mask; `navcam eval`
-    /// decides once per data set with [`vote_polarity`]).
-    pub floor: MaskPolarity,
-    /// The camera the data was recorded with; masks of another than the product's are redrawn
-    /// as the product's camera sees the floor ([`FloorWarp`]).
-    pub camera: CameraSpec,
-    /// Regions of a ground-truth mask under this many pixels (at 320x240) are specks and
-    /// flipped ([`Despeckle`]; the segmenter's masks are read as they are); 0 keeps every
-    /// region.
-    pub speckle: usize,
 }
 
 impl Default for PipelineConfig {
@@ -592,31 +573,20 @@ fn free_text(free: &FreeSpace) -> String {
     format!("f(-30..30 deg) = [{}] m", f.join(", "))
 }
 
-/// Where the mask and segmenter pipelines get their masks: the ground-truth mask (made floor
-/// white, [`MaskPolarity`]), or with a segmenter its mask of the left image (the photograph
-/// fitted to the frame first), either read as the camera's whole frame ([`MaskLayout`]) and,
-/// for another camera than the product's, redrawn as the product's camera sees the floor
-/// ([`FloorWarp`]); ground-truth masks are despeckled last ([`Despeckle`]).
+/// Where the mask and segmenter pipelines get their masks: the ground-truth mask, or with a
+/// segmenter its mask of the left image, either brought to the product's frame by
+/// [`MaskPrep`].
 struct MaskReader {
     segmenter: Option<Segmenter>,
-    fitter: FrameFitter,
-    floor: MaskPolarity,
-    /// For data of another camera than the product's.
-    warp: Option<FloorWarp>,
-    despeckle: Option<Despeckle>,
+    prep: MaskPrep,
     mask: Gray,
 }
 
 impl MaskReader {
     fn new(segmenter: Option<Segmenter>, format: MaskFormat) -> MaskReader {
-        let product = crate::rig::Rig::default();
-        let camera = format.camera.rig(product.width, product.height);
         MaskReader {
             segmenter,
-            fitter: FrameFitter::for_rig(format.layout, &camera),
-            floor: format.floor,
-            warp: (!format.camera.is_product()).then(|| FloorWarp::new(format.camera, &product)),
-            despeckle: (format.speckle > 0).then(|| Despeckle::new(format.speckle)),
+            prep: MaskPrep::new(format),
             mask: Gray::default(),
         }
     }
@@ -629,24 +599,12 @@ impl MaskReader {
                     EvalError::missing(sample, "left image (*.left.png)", pipeline)
                 })?;
                 let rgb = read_rgb(path)?;
-                seg.segment(self.fitter.fit_rgb(&rgb).0, &mut self.mask)?;
-                Ok(match self.warp.as_mut() {
-                    Some(w) => w.warp(&self.mask),
-                    None => &self.mask,
-                })
+                seg.segment(self.prep.photograph(&rgb), &mut self.mask)?;
+                Ok(self.prep.segmented(&self.mask))
             }
             None => {
                 self.mask = read_mask(sample, pipeline)?;
-                self.floor.apply(&mut self.mask);
-                let frame = self.fitter.fit(&self.mask).0;
-                let frame = match self.warp.as_mut() {
-                    Some(w) => w.warp(frame),
-                    None => frame,
-                };
-                Ok(match self.despeckle.as_mut() {
-                    Some(d) => d.clean(frame),
-                    None => frame,
-                })
+                Ok(self.prep.ground_truth(&mut self.mask).0)
             }
         }
     }
@@ -770,7 +728,7 @@ pub struct Summary {
     /// `confusion[true][predicted]`, classes in the order of `labels`.
     pub confusion: [[u64; NUM_CLASSES]; NUM_CLASSES],
     pub labels: [&'static str; NUM_CLASSES],
-    /// The [`MaskLayout`] asked for, for the pipelines that read masks or photographs.
+    /// The [`crate::classify::layout::MaskLayout`] asked for, for the pipelines that read masks or photographs.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub layout: Option<&'static str>,
     /// The classes predicted and scored (`all`, or e.g. `Left,Straight,Right`).
