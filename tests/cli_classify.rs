@@ -638,27 +638,61 @@ fn classify_reads_class_index_masks_like_black_and_white_ones() {
     assert_eq!(label_and_probs(&index), label_and_probs(&src));
 }
 
-/// Writes the held-out simulator masks as the thesis stored its data: plain PNGs in class
-/// folders, floor black and the rest white (its figure 4.14). Returns the number written.
-fn write_floor_black_copy(dir: &std::path::Path) -> usize {
+/// Writes the held-out simulator masks of `labels` into class folders under `dir`, each edited
+/// by `edit`, as plain `NAME.png` (the thesis's naming) when `plain` or under their own names.
+/// Returns the number written.
+fn copy_sim_masks(
+    dir: &std::path::Path,
+    labels: &[&str],
+    plain: bool,
+    mut edit: impl FnMut(&mut navcam::image::Gray),
+) -> usize {
     let mut n = 0;
-    for label in ["Left", "Straight", "Right", "Blocked"] {
+    for label in labels {
         std::fs::create_dir(dir.join(label)).unwrap();
         for e in std::fs::read_dir(data("classify/sim").join(label))
             .unwrap()
             .flatten()
         {
             let mut m = navcam::imageio::read_gray(&e.path()).unwrap();
-            m.data_mut().iter_mut().for_each(|v| *v = 255 - *v);
-            let name = e
-                .file_name()
-                .to_string_lossy()
-                .replace(".floor.png", ".png");
+            edit(&mut m);
+            let mut name = e.file_name().to_string_lossy().into_owned();
+            if plain {
+                name = name.replace(".floor.png", ".png");
+            }
             navcam::imageio::write_gray(&dir.join(label).join(name), &m).unwrap();
             n += 1;
         }
     }
     n
+}
+
+/// The held-out simulator masks as the thesis stored its data: plain PNGs in class folders,
+/// floor black and the rest white (its figure 4.14). Returns the number written.
+fn write_floor_black_copy(dir: &std::path::Path) -> usize {
+    copy_sim_masks(dir, &["Left", "Straight", "Right", "Blocked"], true, |m| {
+        m.data_mut().iter_mut().for_each(|v| *v = 255 - *v)
+    })
+}
+
+/// `navcam eval --data DIR --pipeline PIPELINE --verbose EXTRA...`: its JSON summary, its
+/// stderr and one row per sample, `TRUE/ID PREDICTED`.
+fn eval_rows(
+    dir: &std::path::Path,
+    pipeline: &str,
+    extra: &[&str],
+) -> (serde_json::Value, String, Vec<String>) {
+    let d = dir.to_str().unwrap();
+    let mut args = vec!["eval", "--data", d, "--pipeline", pipeline, "--verbose"];
+    args.extend_from_slice(extra);
+    let out = navcam(&args);
+    let (summary, err) = eval_json(&out);
+    let rows = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .filter(|l| l.contains('\t'))
+        .map(|l| l.split('\t').take(2).collect::<Vec<_>>().join(" "))
+        .collect();
+    (summary, err, rows)
 }
 
 #[test]
@@ -775,35 +809,12 @@ fn eval_scores_data_without_blocked_on_the_three_directions() {
     // classes default to Left, Straight, Right, nothing is predicted Blocked, and each sample's
     // prediction is the one of the four-class run unless that was Blocked.
     let dir = tempfile::tempdir().unwrap();
-    for label in ["Left", "Straight", "Right"] {
-        std::fs::create_dir(dir.path().join(label)).unwrap();
-        for e in std::fs::read_dir(data("classify/sim").join(label))
-            .unwrap()
-            .flatten()
-        {
-            std::fs::copy(e.path(), dir.path().join(label).join(e.file_name())).unwrap();
-        }
-    }
-    let three = dir.path().to_str().unwrap();
+    copy_sim_masks(dir.path(), &["Left", "Straight", "Right"], false, |_| {});
+    // Each sample's predicted label.
     let predictions = |extra: &[&str]| -> (serde_json::Value, String, Vec<String>) {
-        let mut args = vec![
-            "eval",
-            "--data",
-            three,
-            "--pipeline",
-            "mask-gt",
-            "--verbose",
-        ];
-        args.extend_from_slice(extra);
-        let out = navcam(&args);
-        let (summary, err) = eval_json(&out);
-        let text = String::from_utf8_lossy(&out.stdout).into_owned();
-        let rows = text
-            .lines()
-            .filter(|l| l.contains('\t'))
-            .map(|l| l.split('\t').nth(1).unwrap().to_owned())
-            .collect();
-        (summary, err, rows)
+        let (summary, err, rows) = eval_rows(dir.path(), "mask-gt", extra);
+        let predicted = rows.iter().map(|r| r.split(' ').nth(1).unwrap().to_owned());
+        (summary, err, predicted.collect())
     };
     let (auto, err, auto_rows) = predictions(&[]);
     assert!(
@@ -877,20 +888,7 @@ fn eval_redraws_masks_of_another_camera_as_the_products_camera_sees_the_floor() 
             .collect()
     };
     assert_eq!(labels(&product), labels(&other));
-    let predictions =
-        |dir: &std::path::Path, extra: &[&str]| -> (serde_json::Value, String, Vec<String>) {
-            let d = dir.to_str().unwrap();
-            let mut args = vec!["eval", "--data", d, "--pipeline", "mask-geom", "--verbose"];
-            args.extend_from_slice(extra);
-            let out = navcam(&args);
-            let (summary, err) = eval_json(&out);
-            let rows = String::from_utf8_lossy(&out.stdout)
-                .lines()
-                .filter(|l| l.contains('\t'))
-                .map(|l| l.split('\t').take(2).collect::<Vec<_>>().join(" "))
-                .collect();
-            (summary, err, rows)
-        };
+    let predictions = |dir: &std::path::Path, extra: &[&str]| eval_rows(dir, "mask-geom", extra);
     let (want, _, want_rows) = predictions(&product, &[]);
     let (as_is, _, as_is_rows) = predictions(&other, &[]);
     let (got, err, got_rows) = predictions(&other, &["--camera", tall]);
@@ -983,33 +981,21 @@ fn eval_removes_specks_from_noisy_masks() {
     let sim = data("classify/sim");
     let dir = tempfile::tempdir().unwrap();
     let mut state = 0x2545_f491_u32;
-    for label in ["Left", "Straight", "Right", "Blocked"] {
-        std::fs::create_dir(dir.path().join(label)).unwrap();
-        for e in std::fs::read_dir(sim.join(label)).unwrap().flatten() {
-            let mut m = navcam::imageio::read_gray(&e.path()).unwrap();
-            for v in m.data_mut() {
-                state ^= state << 13;
-                state ^= state >> 17;
-                state ^= state << 5;
-                match state % 100 {
-                    0 => *v = 0,
-                    1 => *v = 255,
-                    _ => {}
-                }
+    let labels = ["Left", "Straight", "Right", "Blocked"];
+    copy_sim_masks(dir.path(), &labels, false, |m| {
+        for v in m.data_mut() {
+            state ^= state << 13;
+            state ^= state >> 17;
+            state ^= state << 5;
+            match state % 100 {
+                0 => *v = 0,
+                1 => *v = 255,
+                _ => {}
             }
-            navcam::imageio::write_gray(&dir.path().join(label).join(e.file_name()), &m).unwrap();
         }
-    }
-    let predictions = |data: &std::path::Path, extra: &[&str]| -> Vec<String> {
-        let d = data.to_str().unwrap();
-        let mut args = vec!["eval", "--data", d, "--pipeline", "mask-geom", "--verbose"];
-        args.extend_from_slice(extra);
-        String::from_utf8_lossy(&navcam(&args).stdout)
-            .lines()
-            .filter(|l| l.contains('\t'))
-            .map(|l| l.split('\t').take(2).collect::<Vec<_>>().join(" "))
-            .collect()
-    };
+    });
+    let predictions =
+        |data: &std::path::Path, extra: &[&str]| eval_rows(data, "mask-geom", extra).2;
     let clean = predictions(&sim, &["--speckle", "0"]);
     assert_eq!(clean.len(), 12);
     let same = |rows: &[String]| rows.iter().zip(&clean).filter(|(a, b)| a == b).count();
