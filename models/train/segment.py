@@ -115,10 +115,90 @@ def _hsv_jitter(img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     return cv2.cvtColor(hsv.astype(np.uint8), cv2.COLOR_HSV2RGB)
 
 
-def augment(img: np.ndarray, mask: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """One randomised copy of (frame, mask); both stay at the frame's size (the mask may have a
-    second, "known" channel)."""
+_FLOOR_XY: dict[tuple[int, int], np.ndarray] = {}
+
+
+def _floor_xy(w: int, h: int) -> np.ndarray:
+    """Per pixel of a `w` x `h` frame of the product's rig (0.95 m up, pitched 25 deg down,
+    61 deg wide; `src/rig.rs`): the floor point its ray meets (m, forward and left), NaN above
+    the horizon. Cached per size."""
+    key = (w, h)
+    if key not in _FLOOR_XY:
+        f = 271.6260990921743 * w / 320.0
+        cx, cy = (w - 1) / 2.0, (h - 1) / 2.0
+        u = (np.arange(w, dtype=np.float64) - cx)[None, :] / f
+        v = (np.arange(h, dtype=np.float64) - cy)[:, None] / f
+        s, c = np.sin(np.radians(25.0)), np.cos(np.radians(25.0))
+        den = s + v * c
+        z = np.where(den > 1e-6, 0.95 / np.where(den > 1e-6, den, 1.0), np.nan)
+        xy = np.stack([(c - v * s) * z + 0 * u, -u * z + 0 * v], axis=-1)
+        _FLOOR_XY[key] = xy.astype(np.float32)
+    return _FLOOR_XY[key]
+
+
+def _pattern(rng: np.random.Generator, n: int = 128) -> np.ndarray:
+    """A random procedural texture, n x n x 3 in 0..1: multi-scale value noise, a grating or a
+    checkerboard, in one or two random colours."""
+    kind = rng.integers(0, 3)
+    if kind == 0:
+        t = np.zeros((n, n), np.float32)
+        for octave in range(int(rng.integers(1, 4))):
+            k = int(rng.integers(2, 24)) * (octave + 1)
+            t += cv2.resize(rng.random((k, k)).astype(np.float32), (n, n),
+                            interpolation=cv2.INTER_CUBIC) / (octave + 1)
+        t = (t - t.min()) / (np.ptp(t) + 1e-6)
+    elif kind == 1:
+        yy, xx = np.mgrid[0:n, 0:n].astype(np.float32)
+        a = rng.uniform(0, np.pi)
+        t = 0.5 + 0.5 * np.sign(np.sin((np.cos(a) * xx + np.sin(a) * yy) * 2 * np.pi / rng.uniform(4, 40)))
+        t = cv2.GaussianBlur(t, (0, 0), rng.uniform(0.3, 2.0))
+    else:
+        k = int(rng.integers(2, 12))
+        t = ((np.arange(n)[:, None] * k // n + np.arange(n)[None, :] * k // n) % 2).astype(np.float32)
+    c0, c1 = rng.random(3), rng.random(3)
+    return (c0[None, None] * (1 - t[..., None]) + c1[None, None] * t[..., None]).astype(np.float32)
+
+
+def retexture(img: np.ndarray, mask: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Paints new surfaces on a frame of the product's rig, guided by its floor mask: the floor
+    gets a procedural pattern laid on the floor plane (so it shrinks with distance as a real
+    floor's does), the rest (or only the floor) another pattern in image coordinates; each new
+    colour is multiplied by the frame's own brightness there, so shadows and shading stay. The
+    segmenter then cannot learn the simulator's textures instead of "floor". The patterns are
+    procedural only, none of the photographs `altrender.py` textures its test scenes with."""
     h, w = mask.shape[:2]
+    floor = (mask if mask.ndim == 2 else mask[..., 0]) >= 128
+    lum = img.astype(np.float32).mean(axis=2, keepdims=True) / 255.0
+    lum = lum / max(float(lum.mean()), 0.05) * 0.5
+    out = img.astype(np.float32) / 255.0
+    mix = rng.uniform(0.6, 1.0)
+    if rng.random() < 0.8:
+        xy = _floor_xy(w, h)
+        tex = _pattern(rng)
+        scale = rng.uniform(0.3, 3.0)
+        a = rng.uniform(0, np.pi)
+        ca, sa = np.cos(a), np.sin(a)
+        px = np.nan_to_num(ca * xy[..., 0] - sa * xy[..., 1]) / scale
+        py = np.nan_to_num(sa * xy[..., 0] + ca * xy[..., 1]) / scale
+        n = tex.shape[0]
+        col = tex[((py % 1.0) * n).astype(int) % n, ((px % 1.0) * n).astype(int) % n]
+        new = col * lum * 1.6
+        out = np.where(floor[..., None], mix * new + (1 - mix) * out, out)
+    if rng.random() < 0.6:
+        tex = cv2.resize(_pattern(rng), (w, h), interpolation=cv2.INTER_LINEAR)
+        new = tex * lum * 1.6
+        out = np.where(~floor[..., None], mix * new + (1 - mix) * out, out)
+    return (np.clip(out, 0, 1) * 255).astype(np.uint8)
+
+
+def augment(img: np.ndarray, mask: np.ndarray, rng: np.random.Generator,
+            retex: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """One randomised copy of (frame, mask); both stay at the frame's size (the mask may have a
+    second, "known" channel). With probability `retex` the surfaces are first repainted
+    (`retexture`; simulator frames only: it needs the product's rig and a full mask)."""
+    h, w = mask.shape[:2]
+    if retex > 0 and mask.ndim == 2 and rng.random() < retex:
+        img = retexture(img, mask, rng)
     if rng.random() < 0.5:
         img, mask = img[:, ::-1], mask[:, ::-1]
     if rng.random() < 0.5:
@@ -153,13 +233,13 @@ def augment(img: np.ndarray, mask: np.ndarray, rng: np.random.Generator) -> tupl
     return np.ascontiguousarray(img), mask
 
 
-def make_batch(rgb, mask, idx, side, grid, rng, aug: bool):
+def make_batch(rgb, mask, idx, side, grid, rng, aug: bool, retex: float = 0.0):
     xs, ys, vs = [], [], []
     f = side // grid
     for i in idx:
         src_rgb, src_mask = (rgb, mask) if not isinstance(i, tuple) else i[0]
         i = i if not isinstance(i, tuple) else i[1]
-        im, m = (augment(src_rgb[i], src_mask[i], rng) if aug else (src_rgb[i], src_mask[i]))
+        im, m = (augment(src_rgb[i], src_mask[i], rng, retex) if aug else (src_rgb[i], src_mask[i]))
         xs.append(letterbox_u8(im, side))
         if m.ndim == 3:  # pseudo-label: floor and known channels; unknown pixels are ignored
             sq, valid = letterbox_mask(np.ascontiguousarray(m[..., 0]), side)
@@ -261,7 +341,7 @@ def train(args) -> None:
                 n_p = int(round(args.batch * args.pseudo_share))
                 idx = [((rgb, mask), i) for i in idx[: args.batch - n_p]] + [
                     ((prgb, pmask), int(j)) for j in rng.integers(0, len(prgb), n_p)]
-            x, y, v = make_batch(rgb, mask, idx, args.side, grid, rng, True)
+            x, y, v = make_batch(rgb, mask, idx, args.side, grid, rng, True, args.retexture)
             z = model.logits(x)
             loss = (F.binary_cross_entropy_with_logits(z, y, reduction="none") * v).sum() / v.sum()
             opt.zero_grad()
@@ -381,6 +461,9 @@ def main() -> None:
     t.add_argument("--pseudo-share", type=float, default=0.5,
                    help="share of each batch drawn from the pseudo-labelled frames")
     t.add_argument("--threads", type=int, default=1)
+    t.add_argument("--retexture", type=float, default=0.0,
+                   help="share of training frames whose floor and other surfaces are repainted "
+                        "with procedural patterns first (`retexture`); 0 = the stop 24 recipe")
     e = sub.add_parser("export")
     e.add_argument("--ckpt", required=True)
     e.add_argument("--data", required=True)
