@@ -191,14 +191,36 @@ def retexture(img: np.ndarray, mask: np.ndarray, rng: np.random.Generator) -> np
     return (np.clip(out, 0, 1) * 255).astype(np.uint8)
 
 
+def cast_shadows(img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Darkens one to three random polygons (soft-edged), as cast shadows darken floor and
+    walls alike under one strong light; the mask is unchanged. navcam's simulator renders no
+    cast shadows, real rooms (and other renderers) do."""
+    h, w = img.shape[:2]
+    shade = np.ones((h, w), np.float32)
+    for _ in range(int(rng.integers(1, 4))):
+        c = rng.uniform([0, h * 0.3], [w, h * 1.2])
+        k = int(rng.integers(3, 7))
+        ang = np.sort(rng.uniform(0, 2 * np.pi, k))
+        rad = rng.uniform(0.1, 0.6, k) * w
+        pts = np.stack([c[0] + rad * np.cos(ang), c[1] + rad * np.sin(ang) * 0.6], 1)
+        poly = np.zeros((h, w), np.float32)
+        cv2.fillPoly(poly, [pts.astype(np.int32)], 1.0)
+        poly = cv2.GaussianBlur(poly, (0, 0), rng.uniform(0.5, 4.0))
+        shade *= 1 - poly * rng.uniform(0.25, 0.65)
+    return np.clip(img.astype(np.float32) * shade[..., None], 0, 255).astype(np.uint8)
+
+
 def augment(img: np.ndarray, mask: np.ndarray, rng: np.random.Generator,
-            retex: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+            retex: float = 0.0, shadows: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """One randomised copy of (frame, mask); both stay at the frame's size (the mask may have a
     second, "known" channel). With probability `retex` the surfaces are first repainted
-    (`retexture`; simulator frames only: it needs the product's rig and a full mask)."""
+    (`retexture`; simulator frames only: it needs the product's rig and a full mask), with
+    probability `shadows` shadows are cast (`cast_shadows`)."""
     h, w = mask.shape[:2]
     if retex > 0 and mask.ndim == 2 and rng.random() < retex:
         img = retexture(img, mask, rng)
+    if shadows > 0 and rng.random() < shadows:
+        img = cast_shadows(img, rng)
     if rng.random() < 0.5:
         img, mask = img[:, ::-1], mask[:, ::-1]
     if rng.random() < 0.5:
@@ -233,13 +255,14 @@ def augment(img: np.ndarray, mask: np.ndarray, rng: np.random.Generator,
     return np.ascontiguousarray(img), mask
 
 
-def make_batch(rgb, mask, idx, side, grid, rng, aug: bool, retex: float = 0.0):
+def make_batch(rgb, mask, idx, side, grid, rng, aug: bool, retex: float = 0.0,
+               shadows: float = 0.0):
     xs, ys, vs = [], [], []
     f = side // grid
     for i in idx:
         src_rgb, src_mask = (rgb, mask) if not isinstance(i, tuple) else i[0]
         i = i if not isinstance(i, tuple) else i[1]
-        im, m = (augment(src_rgb[i], src_mask[i], rng, retex) if aug else (src_rgb[i], src_mask[i]))
+        im, m = (augment(src_rgb[i], src_mask[i], rng, retex, shadows) if aug else (src_rgb[i], src_mask[i]))
         xs.append(letterbox_u8(im, side))
         if m.ndim == 3:  # pseudo-label: floor and known channels; unknown pixels are ignored
             sq, valid = letterbox_mask(np.ascontiguousarray(m[..., 0]), side)
@@ -341,7 +364,8 @@ def train(args) -> None:
                 n_p = int(round(args.batch * args.pseudo_share))
                 idx = [((rgb, mask), i) for i in idx[: args.batch - n_p]] + [
                     ((prgb, pmask), int(j)) for j in rng.integers(0, len(prgb), n_p)]
-            x, y, v = make_batch(rgb, mask, idx, args.side, grid, rng, True, args.retexture)
+            x, y, v = make_batch(rgb, mask, idx, args.side, grid, rng, True, args.retexture,
+                                  args.shadows)
             z = model.logits(x)
             loss = (F.binary_cross_entropy_with_logits(z, y, reduction="none") * v).sum() / v.sum()
             opt.zero_grad()
@@ -464,6 +488,8 @@ def main() -> None:
     t.add_argument("--retexture", type=float, default=0.0,
                    help="share of training frames whose floor and other surfaces are repainted "
                         "with procedural patterns first (`retexture`); 0 = the stop 24 recipe")
+    t.add_argument("--shadows", type=float, default=0.0,
+                   help="share of training frames with random cast shadows (`cast_shadows`)")
     e = sub.add_parser("export")
     e.add_argument("--ckpt", required=True)
     e.add_argument("--data", required=True)
