@@ -193,8 +193,9 @@ def retexture(img: np.ndarray, mask: np.ndarray, rng: np.random.Generator) -> np
 
 def cast_shadows(img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """Darkens one to three random polygons (soft-edged), as cast shadows darken floor and
-    walls alike under one strong light; the mask is unchanged. navcam's simulator renders no
-    cast shadows, real rooms (and other renderers) do."""
+    walls alike under one strong light; the mask is unchanged. navcam's simulator darkens the
+    floor only at obstacles' feet and under tables (contact shadows, `src/sim/render.rs`); real
+    rooms and other renderers also have shadows cast by their lights."""
     h, w = img.shape[:2]
     shade = np.ones((h, w), np.float32)
     for _ in range(int(rng.integers(1, 4))):
