@@ -11,10 +11,11 @@ only (the rig of `src/rig.rs`: 0.95 m up, pitched 25 deg down, fx = fy = 271.63 
 the label rule of `src/nav.rs`: seven headings, 0.6 m corridors, 2 m cap, Straight at 1.5 m,
 Blocked under 1 m). What differs from navcam's simulator on purpose:
 
-- **textures from photographs**: floors, walls and objects take tiles of real images (by
-  default the texture and photo samples bundled in the scikit-image wheel, BSD-3-Clause: brick,
-  gravel, grass, the camera man, the coffee cup, ...; `--textures DIR` takes any folder of
-  PNG / JPEG files) as well as procedural planks, tiles and carpet, tinted at random;
+- **textures from photographs**: with `--textures DIR` (any folder of PNG / JPEG files; the
+  sets in `models/README.md` used 16 samples of the scikit-image 0.26.0 wheel, BSD-3-Clause:
+  brick, gravel, grass for floors, the camera man, the coffee cup, ... for walls and objects)
+  floors, walls and objects take tiles of real images, as well as procedural planks, tiles and
+  carpet (the only textures without `--textures`), tinted at random;
 - **light**: one point light under the ceiling with hard cast shadows on the floor and on the
   objects, Lambert shading, an ambient term, exposure and white balance drawn per frame;
 - **objects**: oriented boxes, cylinders, thin panels and tables (a top on four legs, the floor
