@@ -39,7 +39,9 @@ import math
 from pathlib import Path
 
 import numpy as np
-from PIL import Image
+from PIL import Image, ImageFilter
+
+from . import standin
 
 W, H = 320, 240
 FX = FY = 271.6260990921743
@@ -49,6 +51,7 @@ PITCH = math.radians(25.0)
 HEADINGS = np.radians(np.array([-30, -20, -10, 0, 10, 20, 30], dtype=np.float64))
 HALF_CORRIDOR = 0.30
 FREE_CAP = 2.0
+BLOCKED_MAX_M = 1.0
 CLEARANCE = 0.27  # Pepper's radius (0.24 m) + 3 cm
 LABELS = ("Left", "Straight", "Right", "Blocked")
 CEILING = 2.6
@@ -58,16 +61,9 @@ FLOOR_LIKE = {"brick", "gravel", "grass", "rough-wall"}
 
 
 def label_from_free(f: np.ndarray) -> str:
-    """The rule of `src/nav.rs` (`label_from_free`), written from its documentation."""
-    if f[3] >= 1.5:
-        return "Straight"
-    if (f < 1.0).all():
-        return "Blocked"
-    best = 4
-    for i in (2, 5, 1, 6, 0):  # smaller |theta| first, left (positive) before right
-        if f[i] > f[best]:
-            best = i
-    return "Left" if best > 3 else "Right"
+    """The rule of `src/nav.rs` (`standin.label_from_free`, with the product's 1 m Blocked
+    bound)."""
+    return standin.label_from_free(list(f), BLOCKED_MAX_M)
 
 
 # ---------------------------------------------------------------- textures
@@ -164,8 +160,9 @@ class Box:
         return np.array(pts)
 
     def hit(self, o, d):
-        """Ray parameters of the nearest hit (inf where none), the normals, texture coords."""
-        ox, oy = o[0] - self.cx, o[1] - self.cy
+        """Ray parameters of the nearest hit (inf where none), the normals, texture coords;
+        `o` is one origin (3,) or one per ray (the shadow rays)."""
+        ox, oy = o[..., 0] - self.cx, o[..., 1] - self.cy
         lx = self.c * ox + self.s * oy
         ly = -self.s * ox + self.c * oy
         dx = self.c * d[..., 0] + self.s * d[..., 1]
@@ -173,7 +170,7 @@ class Box:
         dz = d[..., 2]
         lo = np.array([-self.hx, -self.hy, self.z0])
         hi = np.array([self.hx, self.hy, self.z1])
-        org = np.array([lx, ly, o[2]])
+        org = np.stack(np.broadcast_arrays(lx, ly, o[..., 2]), axis=-1)
         dirs = np.stack([dx, dy, dz], axis=-1)
         with np.errstate(divide="ignore", invalid="ignore"):
             inv = 1.0 / np.where(np.abs(dirs) < 1e-12, 1e-12, dirs)
@@ -207,7 +204,8 @@ class Cylinder:
         return np.stack([self.cx + self.r * np.cos(a), self.cy + self.r * np.sin(a)], axis=1)
 
     def hit(self, o, d):
-        ox, oy = o[0] - self.cx, o[1] - self.cy
+        """As `Box.hit`."""
+        ox, oy = o[..., 0] - self.cx, o[..., 1] - self.cy
         dx, dy, dz = d[..., 0], d[..., 1], d[..., 2]
         a = dx * dx + dy * dy
         b = 2 * (ox * dx + oy * dy)
@@ -216,13 +214,13 @@ class Cylinder:
         with np.errstate(invalid="ignore", divide="ignore"):
             sq = np.sqrt(np.maximum(disc, 0))
             ts = (-b - sq) / (2 * np.maximum(a, 1e-12))
-        z = o[2] + ts * dz
+        z = o[..., 2] + ts * dz
         side = (disc >= 0) & (ts > 1e-6) & (z >= self.z0) & (z <= self.z1)
         t_side = np.where(side, ts, np.inf)
         # top cap (seen from above) and bottom cap (seen from below)
         with np.errstate(divide="ignore", invalid="ignore"):
-            tt = (self.z1 - o[2]) / np.where(np.abs(dz) < 1e-12, 1e-12, dz)
-            tb_ = (self.z0 - o[2]) / np.where(np.abs(dz) < 1e-12, 1e-12, dz)
+            tt = (self.z1 - o[..., 2]) / np.where(np.abs(dz) < 1e-12, 1e-12, dz)
+            tb_ = (self.z0 - o[..., 2]) / np.where(np.abs(dz) < 1e-12, 1e-12, dz)
         cap_t = np.where(dz < 0, tt, tb_)
         px, py = ox + cap_t * dx, oy + cap_t * dy
         cap = (cap_t > 1e-6) & (px * px + py * py <= self.r * self.r)
@@ -236,8 +234,20 @@ class Cylinder:
         nrm[..., 1] = np.where(use_cap, 0, p[..., 1] / self.r)
         nrm[..., 2] = np.where(use_cap, np.where(dz < 0, 1.0, -1.0), 0)
         ang = np.arctan2(p[..., 1], p[..., 0]) * self.r
-        zz = np.where(use_cap, p[..., 1], o[2] + np.where(np.isfinite(t), t, 0) * dz)
+        zz = np.where(use_cap, p[..., 1], o[..., 2] + np.where(np.isfinite(t), t, 0) * dz)
         return t, nrm, np.where(use_cap, p[..., 0], ang), zz
+
+
+def room_walls(rw: float, rd: float, mats) -> list[Box]:
+    """The four walls of a `rw` x `rd` room from the origin, as thin boxes (so one
+    intersection routine serves all); `mats[0]` for the walls across x, `mats[1]` the others."""
+    t = 0.1
+    return [
+        Box(rw / 2, -t / 2, rw / 2 + t, t / 2, 0.0, 0.0, CEILING, mats[0]),
+        Box(rw / 2, rd + t / 2, rw / 2 + t, t / 2, 0.0, 0.0, CEILING, mats[1]),
+        Box(-t / 2, rd / 2, t / 2, rd / 2 + t, 0.0, 0.0, CEILING, mats[1]),
+        Box(rw + t / 2, rd / 2, t / 2, rd / 2 + t, 0.0, 0.0, CEILING, mats[0]),
+    ]
 
 
 class Scene:
@@ -252,15 +262,8 @@ class Scene:
         self.ceiling_colour = random_colour(rng, 0.1) * 0.9
         self.skirting = random_colour(rng, 0.3) * rng.uniform(0.2, 1.0) if rng.random() < 0.6 else None
         self.objects: list = []
-        # the room's walls as thin boxes, so one intersection routine serves all
-        t = 0.1
         rw, rd = self.rw, self.rd
-        self.walls = [
-            Box(rw / 2, -t / 2, rw / 2 + t, t / 2, 0.0, 0.0, CEILING, wall_mats[0]),
-            Box(rw / 2, rd + t / 2, rw / 2 + t, t / 2, 0.0, 0.0, CEILING, wall_mats[1]),
-            Box(-t / 2, rd / 2, t / 2, rd / 2 + t, 0.0, 0.0, CEILING, wall_mats[1]),
-            Box(rw + t / 2, rd / 2, t / 2, rd / 2 + t, 0.0, 0.0, CEILING, wall_mats[0]),
-        ]
+        self.walls = room_walls(rw, rd, wall_mats)
         if rng.random() < 0.4:  # a partition with a gap
             x = rng.uniform(0.3, 0.7) * rw
             gap0 = rng.uniform(0.2, 0.6) * rd
@@ -370,19 +373,15 @@ def camera_rays(pose):
 
 def render(scene: Scene, pose, rng: np.random.Generator):
     o, d = camera_rays(pose)
-    t_best = np.full(d.shape[:2], np.inf)
-    # ceiling
+    # the ceiling and the floor planes first, then every surface in front of them
     with np.errstate(divide="ignore", invalid="ignore"):
         tc = np.where(d[..., 2] > 1e-9, (CEILING - o[2]) / d[..., 2], np.inf)
         tf = np.where(d[..., 2] < -1e-9, -o[2] / d[..., 2], np.inf)
     colour = np.broadcast_to(scene.ceiling_colour, d.shape).copy()
     normal = np.zeros(d.shape)
     normal[..., 2] = -1
-    t_best = tc.copy()
-    is_floor = np.zeros(d.shape[:2], dtype=bool)
-    floor_hit = tf < t_best
-    t_best = np.where(floor_hit, tf, t_best)
-    is_floor = floor_hit
+    is_floor = tf < tc
+    t_best = np.where(is_floor, tf, tc)
     for surf in scene.surfaces():
         t, n, ta, tb = surf.hit(o, d)
         better = t < t_best
@@ -410,7 +409,7 @@ def render(scene: Scene, pose, rng: np.random.Generator):
     po = p + normal * 1e-4
     for obj in scene.objects:
         for surf in obj:
-            t, _, _, _ = surf_hit_many(surf, po, ld)
+            t = surf.hit(po, ld)[0]
             lit &= ~(t < dist[..., 0])
     fall = 1.0 / (1.0 + 0.05 * dist[..., 0] ** 2)
     shade = scene.ambient + scene.diffuse * lam * lit * fall
@@ -424,7 +423,6 @@ def render(scene: Scene, pose, rng: np.random.Generator):
     img = np.clip(img, 0, 1) ** rng.uniform(0.8, 1.25)
     im8 = (img * 255).astype(np.uint8)
     pil = Image.fromarray(im8)
-    from PIL import ImageFilter
     pil = pil.filter(ImageFilter.GaussianBlur(rng.uniform(0.0, 1.2)))
     arr = np.asarray(pil).astype(np.float32) + rng.normal(0, rng.uniform(1, 7), size=(H, W, 3))
     pil = Image.fromarray(np.clip(arr, 0, 255).astype(np.uint8))
@@ -434,35 +432,6 @@ def render(scene: Scene, pose, rng: np.random.Generator):
     left = Image.open(buf).convert("RGB")
     mask = Image.fromarray(np.where(is_floor, 255, 0).astype(np.uint8))
     return left, mask
-
-
-def surf_hit_many(surf, po, ld):
-    """The nearest hit of rays with one origin per pixel (the shadow rays), or inf."""
-    if isinstance(surf, Box):
-        ox, oy = po[..., 0] - surf.cx, po[..., 1] - surf.cy
-        org = np.stack([surf.c * ox + surf.s * oy, -surf.s * ox + surf.c * oy, po[..., 2]], -1)
-        dirs = np.stack([surf.c * ld[..., 0] + surf.s * ld[..., 1],
-                         -surf.s * ld[..., 0] + surf.c * ld[..., 1], ld[..., 2]], -1)
-        lo = np.array([-surf.hx, -surf.hy, surf.z0])
-        hi = np.array([surf.hx, surf.hy, surf.z1])
-        with np.errstate(divide="ignore", invalid="ignore"):
-            inv = 1.0 / np.where(np.abs(dirs) < 1e-12, 1e-12, dirs)
-            t1, t2 = (lo - org) * inv, (hi - org) * inv
-        tn = np.minimum(t1, t2).max(-1)
-        tf = np.maximum(t1, t2).min(-1)
-        ok = (tf >= tn) & (tn > 1e-6)
-        return np.where(ok, tn, np.inf), None, None, None
-    ox, oy = po[..., 0] - surf.cx, po[..., 1] - surf.cy
-    dx, dy, dz = ld[..., 0], ld[..., 1], ld[..., 2]
-    a = dx * dx + dy * dy
-    b = 2 * (ox * dx + oy * dy)
-    c = ox * ox + oy * oy - surf.r * surf.r
-    disc = b * b - 4 * a * c
-    sq = np.sqrt(np.maximum(disc, 0))
-    ts = (-b - sq) / (2 * np.maximum(a, 1e-12))
-    z = po[..., 2] + ts * dz
-    ok = (disc >= 0) & (ts > 1e-6) & (z >= surf.z0) & (z <= surf.z1)
-    return np.where(ok, ts, np.inf), None, None, None
 
 
 def draw_pose(scene: Scene, polys, pts, rng):

@@ -44,6 +44,7 @@ import torch.nn.functional as F
 from . import export as ex
 from .letterbox import content_rect, letterbox_mask, letterbox_u8, normalise, prob_to_mask
 from .segnet import FloorSegNet, macs
+from .standin import Camera
 
 CLASSES = ("Left", "Straight", "Right", "Blocked")
 INPUT_NAME = "rgb"
@@ -119,21 +120,13 @@ _FLOOR_XY: dict[tuple[int, int], np.ndarray] = {}
 
 
 def _floor_xy(w: int, h: int) -> np.ndarray:
-    """Per pixel of a `w` x `h` frame of the product's rig (0.95 m up, pitched 25 deg down,
-    61 deg wide; `src/rig.rs`): the floor point its ray meets (m, forward and left), NaN above
-    the horizon. Cached per size."""
-    key = (w, h)
-    if key not in _FLOOR_XY:
-        f = 271.6260990921743 * w / 320.0
-        cx, cy = (w - 1) / 2.0, (h - 1) / 2.0
-        u = (np.arange(w, dtype=np.float64) - cx)[None, :] / f
-        v = (np.arange(h, dtype=np.float64) - cy)[:, None] / f
-        s, c = np.sin(np.radians(25.0)), np.cos(np.radians(25.0))
-        den = s + v * c
-        z = np.where(den > 1e-6, 0.95 / np.where(den > 1e-6, den, 1.0), np.nan)
-        xy = np.stack([(c - v * s) * z + 0 * u, -u * z + 0 * v], axis=-1)
-        _FLOOR_XY[key] = xy.astype(np.float32)
-    return _FLOOR_XY[key]
+    """Per pixel of a `w` x `h` frame of the product's rig (`standin.Camera`): the floor point
+    its ray meets (m, forward and left), NaN above the horizon. Cached per size."""
+    if (w, h) not in _FLOOR_XY:
+        cam = Camera(w, h)
+        xy = np.stack([cam.floor_x, cam.floor_y], axis=-1)
+        _FLOOR_XY[(w, h)] = np.where(cam.sees_floor[..., None], xy, np.nan).astype(np.float32)
+    return _FLOOR_XY[(w, h)]
 
 
 def _pattern(rng: np.random.Generator, n: int = 128) -> np.ndarray:

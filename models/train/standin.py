@@ -48,11 +48,12 @@ PITCH_DEG = 25.0
 NEAR_M = 0.05
 
 
-def label_from_free(f: list[float]) -> str:
-    """navcam's label rule (`crate::nav::label_from_free`, with the stand-in's 0.5 m bound)."""
+def label_from_free(f: list[float], blocked_max_m: float = BLOCKED_MAX_M) -> str:
+    """navcam's label rule (`crate::nav::label_from_free`), by default with the stand-in's 0.5 m
+    Blocked bound (the product's is 1.0 m)."""
     if f[3] >= STRAIGHT_MIN_M:
         return "Straight"
-    if all(v < BLOCKED_MAX_M for v in f):
+    if all(v < blocked_max_m for v in f):
         return "Blocked"
     order = (4, 2, 5, 1, 6, 0)  # smaller |theta| first, left before right
     best = order[0]
@@ -63,19 +64,22 @@ def label_from_free(f: list[float]) -> str:
 
 
 class Camera:
-    """The left camera of the default rig; precomputes each pixel's floor point."""
+    """The left camera of the default rig at `width` x `height` (the field of view kept);
+    precomputes each pixel's ray (`rays`, robot frame: x forward, y left, z up; component 1
+    along the optical axis) and floor point (`floor_x`, `floor_y`, 0 where `sees_floor` is
+    false)."""
 
-    def __init__(self) -> None:
-        self.f = (WIDTH / 2) / math.tan(math.radians(HFOV_DEG / 2))
-        self.cx, self.cy = WIDTH / 2, HEIGHT / 2
+    def __init__(self, width: int = WIDTH, height: int = HEIGHT) -> None:
+        self.f = (width / 2) / math.tan(math.radians(HFOV_DEG / 2))
+        self.cx, self.cy = width / 2, height / 2
         p = math.radians(PITCH_DEG)
         self.forward = np.array([math.cos(p), 0.0, -math.sin(p)])
         self.down = np.array([-math.sin(p), 0.0, -math.cos(p)])
         self.right = np.array([0.0, -1.0, 0.0])
         self.centre = np.array([0.0, 0.0, CAM_HEIGHT_M])
-        u, v = np.meshgrid(np.arange(WIDTH) + 0.5, np.arange(HEIGHT) + 0.5)
+        u, v = np.meshgrid(np.arange(width) + 0.5, np.arange(height) + 0.5)
         xc, yc = (u - self.cx) / self.f, (v - self.cy) / self.f
-        rays = xc[..., None] * self.right + yc[..., None] * self.down + self.forward
+        self.rays = rays = xc[..., None] * self.right + yc[..., None] * self.down + self.forward
         down_z = -rays[..., 2]
         self.sees_floor = down_z > 1e-6
         t = np.where(self.sees_floor, CAM_HEIGHT_M / np.maximum(down_z, 1e-6), 0.0)

@@ -20,14 +20,8 @@ def empty_room(rng, w=6.0, d=6.0):
     scene = ar.Scene(rng, tex)
     scene.rw, scene.rd = w, d
     scene.objects = []
-    t = 0.1
     m = scene.walls[0].mat
-    scene.walls = [
-        ar.Box(w / 2, -t / 2, w / 2 + t, t / 2, 0.0, 0.0, ar.CEILING, m),
-        ar.Box(w / 2, d + t / 2, w / 2 + t, t / 2, 0.0, 0.0, ar.CEILING, m),
-        ar.Box(-t / 2, d / 2, t / 2, d / 2 + t, 0.0, 0.0, ar.CEILING, m),
-        ar.Box(w + t / 2, d / 2, t / 2, d / 2 + t, 0.0, 0.0, ar.CEILING, m),
-    ]
+    scene.walls = ar.room_walls(w, d, [m, m])
     return scene
 
 
