@@ -9,7 +9,8 @@ may have learnt its look (its textures, its light, its objects) instead of "floo
 shares no code with it: a numpy ray caster written from the product's documented conventions
 only (the rig of `src/rig.rs`: 0.95 m up, pitched 25 deg down, fx = fy = 271.63 px at 320x240;
 the label rule of `src/nav.rs`: seven headings, 0.6 m corridors, 2 m cap, Straight at 1.5 m,
-Blocked under 1 m). What differs from navcam's simulator on purpose:
+Blocked under 1 m; the rule itself is `standin.label_from_free`, the Python stand-in generator's
+copy). What differs from navcam's simulator on purpose:
 
 - **textures from photographs**: with `--textures DIR` (any folder of PNG / JPEG files; the
   sets in `models/README.md` used 16 samples of the scikit-image 0.26.0 wheel, BSD-3-Clause:
