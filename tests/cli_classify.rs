@@ -261,6 +261,20 @@ fn eval_rejects_unknown_pipelines_and_missing_masks() {
     // The agent needs the right image beside the left one.
     let err = failing(&["eval", "--data", left_only, "--pipeline", "agent"]);
     assert!(err.contains("0007") && err.contains("right image"), "{err}");
+    // `--segmenter` reaches the agent too (it once kept the config's): a corrupt one is named
+    // before any sample is read.
+    let bad = dir.path().join("bad_segmenter.onnx");
+    std::fs::write(&bad, b"not an onnx model").unwrap();
+    let err = failing(&[
+        "eval",
+        "--data",
+        left_only,
+        "--pipeline",
+        "agent",
+        "--segmenter",
+        bad.to_str().unwrap(),
+    ]);
+    assert!(err.contains("bad_segmenter.onnx"), "{err}");
 }
 
 /// The last stdout line of a successful `navcam eval` as JSON, and its stderr.

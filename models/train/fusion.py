@@ -14,6 +14,7 @@ weights it writes. The data must be samples the classifier and segmenter were no
 fitted weights on other class folders (the same arithmetic as the Rust code; `navcam eval
 --pipeline mask-fused` gives the product's figure). `--layout L` passes `navcam eval --layout`
 on (masks or photographs of another shape than the rig's 4:3 frame; recorded in the JSON).
+`--classifier M` / `--segmenter M` fit for other models than navcam's defaults.
 """
 
 from __future__ import annotations
@@ -33,12 +34,13 @@ MIN_PROB = 1e-4
 FREE_CAP_M = 2.0
 
 
-def run_eval(navcam: str, data: Path, pipeline: str,
-             layout: str = "auto") -> dict[str, tuple[str, list[float]]]:
-    """`navcam eval --verbose` per sample: id -> (predicted label, the numbers it printed)."""
+def run_eval(navcam: str, data: Path, pipeline: str, layout: str = "auto",
+             models: tuple[str, ...] = ()) -> dict[str, tuple[str, list[float]]]:
+    """`navcam eval --verbose` per sample: id -> (predicted label, the numbers it printed).
+    `models` are extra `navcam eval` arguments naming the classifier and segmenter."""
     out = subprocess.run(
         [navcam, "eval", "--data", str(data), "--pipeline", pipeline, "--verbose",
-         "--layout", layout],
+         "--layout", layout, *models],
         check=True, capture_output=True, text=True,
     ).stdout
     rows = {}
@@ -59,9 +61,10 @@ def features(probs: np.ndarray, free: np.ndarray, geom: np.ndarray) -> np.ndarra
     return np.hstack([lp, np.clip(free, 0.0, FREE_CAP_M), np.eye(4)[geom]]).astype(np.float32)
 
 
-def load(navcam: str, data: Path, source: str, layout: str = "auto"):
+def load(navcam: str, data: Path, source: str, layout: str = "auto",
+         models: tuple[str, ...] = ()):
     net, geo = SOURCES[source]
-    a, b = run_eval(navcam, data, net, layout), run_eval(navcam, data, geo, layout)
+    a, b = run_eval(navcam, data, net, layout, models), run_eval(navcam, data, geo, layout, models)
     ids = sorted(a)
     y = np.array([LABELS.index(i.split("/")[0]) for i in ids])
     probs = np.array([a[i][1][:4] for i in ids])
@@ -103,7 +106,12 @@ def main() -> None:
     ap.add_argument("--layout", default="auto",
                     help="how the masks and photographs lie on the rig's frame "
                     "(navcam eval --layout: auto, frame, crop, squash)")
+    ap.add_argument("--classifier", help="the classifier to fit for (navcam eval --model; "
+                    "default: navcam's own default)")
+    ap.add_argument("--segmenter", help="the segmenter to fit for (navcam eval --segmenter)")
     args = ap.parse_args()
+    models = tuple(a for flag, v in (("--model", args.classifier), ("--segmenter", args.segmenter))
+                   if v for a in (flag, v))
     out = {
         "about": "navcam's network + geometry fusion (src/classify/fusion.rs), "
         "fitted by models/train/fusion.py",
@@ -114,7 +122,7 @@ def main() -> None:
         "layout": args.layout,
     }
     for source in SOURCES:
-        x, y, net, geom = load(args.navcam, args.data, source, args.layout)
+        x, y, net, geom = load(args.navcam, args.data, source, args.layout, models)
         w, b = fit(x, y, args.seed, args.steps, args.weight_decay)
         fused = predict(w, b, x)
         scores = {
@@ -125,7 +133,7 @@ def main() -> None:
         }
         print(f"{source} on {args.data}: {scores}")
         for d in args.check:
-            xc, yc, netc, geomc = load(args.navcam, d, source, args.layout)
+            xc, yc, netc, geomc = load(args.navcam, d, source, args.layout, models)
             print(f"  check {d}: network {(netc == yc).mean():.4f}, geometry "
                   f"{(geomc == yc).mean():.4f}, fused {(predict(w, b, xc) == yc).mean():.4f}")
         out[source] = {

@@ -260,7 +260,8 @@ impl FromStr for PipelineKind {
 pub struct PipelineConfig {
     /// The direction classifier's ONNX model.
     pub classifier_model: PathBuf,
-    /// The agent's configuration (the `agent` pipeline; its classifier is `classifier_model`).
+    /// The agent's configuration (the `agent` pipeline; its classifier is `classifier_model`,
+    /// its segmenter `segmenter_model`).
     pub agent: crate::config::Config,
     /// The floor segmenter's ONNX model.
     pub segmenter_model: PathBuf,
@@ -293,6 +294,7 @@ pub fn build(kind: PipelineKind, config: &PipelineConfig) -> Result<Box<dyn Pipe
             use crate::agent::build::{Models, build};
             let mut cfg = config.agent.clone();
             cfg.models.classifier = config.classifier_model.clone();
+            cfg.models.segmenter = config.segmenter_model.clone();
             // The data's camera (`--camera`): the agent's stereo and geometry use it; its
             // classifier reads its masks as they are (redrawing them for the product's camera
             // scored better open loop but collided more in closed loop: models/README.md).
