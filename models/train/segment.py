@@ -26,6 +26,9 @@ Appearance randomisation (the check uses another renderer and real photographs):
 random brightness / contrast / gamma / saturation, hue rotation, per-channel gains (white
 balance), Gaussian blur, Gaussian + salt noise, JPEG re-encoding at quality 20..95, and
 horizontal flips; plus mild geometry (random crop of 80..100 % of the frame, resized back).
+Off by default, for other renderers and real rooms: `--retexture` repaints the surfaces guided
+by the mask, `--shadows` casts random soft shadows, `--randconv` passes samples through a
+random convolution (RandConv) after letterboxing.
 """
 
 from __future__ import annotations
@@ -249,6 +252,36 @@ def augment(img: np.ndarray, mask: np.ndarray, rng: np.random.Generator,
     return np.ascontiguousarray(img), mask
 
 
+def rand_conv(x: torch.Tensor, p: float, rng: np.random.Generator) -> torch.Tensor:
+    """Random convolution (RandConv, Xu et al., ICLR 2021) on a normalised batch: with
+    probability `p` a sample's content goes through a random 3 -> 3 convolution (kernel 1, 3, 5
+    or 7, weights N(0, 1 / (3 k^2))), rescaled to the sample's own per-channel mean and spread
+    and mixed with the original at a random share. Local texture and colour change, shapes
+    and edges stay, so the network cannot lean on one renderer's surface statistics. The
+    letterbox's grey rows (exactly 0 after `normalise`) are left as they are."""
+    out = x.clone()
+    for i in range(x.shape[0]):
+        if rng.random() >= p:
+            continue
+        k = int(rng.choice([1, 3, 5, 7]))
+        w = torch.from_numpy(rng.normal(0, 1 / np.sqrt(3 * k * k), (3, 3, k, k)).astype(np.float32))
+        xi = x[i : i + 1]
+        y = F.conv2d(xi, w, padding=k // 2)
+        bar = (xi.abs().sum(1, keepdim=True) == 0)
+        keep = ~bar
+        n = keep.sum().clamp(min=1)
+        def stats(t):
+            m = (t * keep).sum((2, 3), keepdim=True) / n
+            sd = (((t - m) * keep) ** 2).sum((2, 3), keepdim=True).div(n).sqrt()
+            return m, sd
+        mx, sx = stats(xi)
+        my, sy = stats(y)
+        y = (y - my) / (sy + 1e-5) * sx + mx
+        a = float(rng.uniform(0.0, 1.0))
+        out[i] = torch.where(bar, xi, a * xi + (1 - a) * y)[0]
+    return out
+
+
 def make_batch(rgb, mask, idx, side, grid, rng, aug: bool, retex: float = 0.0,
                shadows: float = 0.0):
     xs, ys, vs = [], [], []
@@ -360,6 +393,8 @@ def train(args) -> None:
                     ((prgb, pmask), int(j)) for j in rng.integers(0, len(prgb), n_p)]
             x, y, v = make_batch(rgb, mask, idx, args.side, grid, rng, True, args.retexture,
                                   args.shadows)
+            if args.randconv > 0:
+                x = rand_conv(x, args.randconv, rng)
             z = model.logits(x)
             loss = (F.binary_cross_entropy_with_logits(z, y, reduction="none") * v).sum() / v.sum()
             opt.zero_grad()
@@ -484,6 +519,9 @@ def main() -> None:
                         "with procedural patterns first (`retexture`); 0 = the stop 24 recipe")
     t.add_argument("--shadows", type=float, default=0.0,
                    help="share of training frames with random cast shadows (`cast_shadows`)")
+    t.add_argument("--randconv", type=float, default=0.0,
+                   help="share of training samples passed through a random convolution "
+                        "(`rand_conv`) before the network")
     e = sub.add_parser("export")
     e.add_argument("--ckpt", required=True)
     e.add_argument("--data", required=True)
