@@ -1,6 +1,7 @@
 //! Whole-binary tests of `navcam segment` on the committed model and held-out simulator frames
 //! (tests/data/segment, see tests/data/README.md): masks are written at each image's size, the
-//! IoU against ground truth is reported, and a missing model fails with a message naming it.
+//! IoU against ground truth is reported, a missing model fails with a message naming it, and
+//! the stop 24 model finds the floor of a real photograph (Middlebury "Motorcycle").
 
 mod common;
 
@@ -263,4 +264,43 @@ fn square_crops(out: &std::path::Path) -> Vec<(std::path::PathBuf, std::path::Pa
         }
     }
     pairs
+}
+
+/// The one real photograph with a floor ground truth (the Middlebury garage; the mask is the
+/// floor plane of its ground-truth disparity, `models/train/disp_floor.py`): the stop 24 model,
+/// kept for it as `models/segment_sim_int8.onnx`, finds that floor (IoU 0.665 when committed).
+/// The default model's score there (0.334) is printed, not asserted: `models/README.md`,
+/// "Stop 28", says why the two disagree with the second renderer.
+#[test]
+fn the_stop_24_model_finds_the_real_garage_floor() {
+    let dir = tempfile::tempdir().unwrap();
+    let photo = data("middlebury-motorcycle/motorcycle_left.png");
+    let truth = data("middlebury-motorcycle/floor_from_disp.png");
+    let iou_of = |model: &str| {
+        let run = common::navcam()
+            .args(["segment", "--json", "--model"])
+            .arg(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(model))
+            .arg("--out")
+            .arg(dir.path())
+            .arg(&photo)
+            .arg("--truth")
+            .arg(&truth)
+            .output()
+            .unwrap();
+        assert!(
+            run.status.success(),
+            "{}",
+            String::from_utf8_lossy(&run.stderr)
+        );
+        let v: serde_json::Value =
+            serde_json::from_str(String::from_utf8(run.stdout).unwrap().trim()).unwrap();
+        v["iou"].as_f64().expect("iou reported")
+    };
+    let sim = iou_of("models/segment_sim_int8.onnx");
+    let default = iou_of("models/segment_int8.onnx");
+    eprintln!("real garage floor IoU: stop 24 model {sim:.3}, default {default:.3}");
+    assert!(
+        sim > 0.6,
+        "stop 24 model: IoU {sim:.3} on the real garage floor"
+    );
 }
