@@ -277,23 +277,16 @@ fn the_stop_24_model_finds_the_real_garage_floor() {
     let photo = data("middlebury-motorcycle/motorcycle_left.png");
     let truth = data("middlebury-motorcycle/floor_from_disp.png");
     let iou_of = |model: &str| {
-        let run = common::navcam()
-            .args(["segment", "--json", "--model"])
+        let mut cmd = common::navcam();
+        cmd.args(["segment", "--json", "--model"])
             .arg(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(model))
             .arg("--out")
             .arg(dir.path())
             .arg(&photo)
             .arg("--truth")
-            .arg(&truth)
-            .output()
-            .unwrap();
-        assert!(
-            run.status.success(),
-            "{}",
-            String::from_utf8_lossy(&run.stderr)
-        );
+            .arg(&truth);
         let v: serde_json::Value =
-            serde_json::from_str(String::from_utf8(run.stdout).unwrap().trim()).unwrap();
+            serde_json::from_str(common::stdout_of(&mut cmd).trim()).unwrap();
         v["iou"].as_f64().expect("iou reported")
     };
     let sim = iou_of("models/segment_sim_int8.onnx");

@@ -252,6 +252,13 @@ def augment(img: np.ndarray, mask: np.ndarray, rng: np.random.Generator,
     return np.ascontiguousarray(img), mask
 
 
+def _masked_stats(t: torch.Tensor, keep: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per-channel mean and standard deviation of `t` (1 x C x H x W) over the pixels `keep`."""
+    n = keep.sum().clamp(min=1)
+    m = (t * keep).sum((2, 3), keepdim=True) / n
+    return m, (((t - m) * keep) ** 2).sum((2, 3), keepdim=True).div(n).sqrt()
+
+
 def rand_conv(x: torch.Tensor, p: float, rng: np.random.Generator) -> torch.Tensor:
     """Random convolution (RandConv, Xu et al., ICLR 2021) on a normalised batch: with
     probability `p` a sample's content goes through a random 3 -> 3 convolution (kernel 1, 3, 5
@@ -268,14 +275,8 @@ def rand_conv(x: torch.Tensor, p: float, rng: np.random.Generator) -> torch.Tens
         xi = x[i : i + 1]
         y = F.conv2d(xi, w, padding=k // 2)
         bar = (xi.abs().sum(1, keepdim=True) == 0)
-        keep = ~bar
-        n = keep.sum().clamp(min=1)
-        def stats(t):
-            m = (t * keep).sum((2, 3), keepdim=True) / n
-            sd = (((t - m) * keep) ** 2).sum((2, 3), keepdim=True).div(n).sqrt()
-            return m, sd
-        mx, sx = stats(xi)
-        my, sy = stats(y)
+        mx, sx = _masked_stats(xi, ~bar)
+        my, sy = _masked_stats(y, ~bar)
         y = (y - my) / (sy + 1e-5) * sx + mx
         a = float(rng.uniform(0.0, 1.0))
         out[i] = torch.where(bar, xi, a * xi + (1 - a) * y)[0]

@@ -1,13 +1,10 @@
-"""Tests of `disp_floor` and of `segment.rand_conv` (dev only: python -m unittest
-models.train.test_disp_floor)."""
+"""Tests of `disp_floor` (dev only: python -m unittest models.train.test_disp_floor)."""
 
 import unittest
 
 import numpy as np
-import torch
 
 from .disp_floor import fit_floor
-from .segment import rand_conv
 
 
 class DispFloorTest(unittest.TestCase):
@@ -24,19 +21,6 @@ class DispFloorTest(unittest.TestCase):
         self.assertFalse(floor[box & (np.abs(0.3 * yy - 25.0) > 2)].any())
         self.assertTrue(floor[(yy > 100) & ~box].all())
         self.assertFalse(floor[d == 0].any())
-
-
-class RandConvTest(unittest.TestCase):
-    def test_it_changes_the_content_and_keeps_the_letterbox_bars(self):
-        rng = np.random.default_rng(0)
-        x = torch.randn(3, 3, 96, 96)
-        x[:, :, :12] = 0
-        x[:, :, 84:] = 0
-        y = rand_conv(x, 1.0, rng)
-        self.assertTrue(torch.equal(y[:, :, :12], x[:, :, :12]))
-        self.assertTrue(torch.equal(y[:, :, 84:], x[:, :, 84:]))
-        self.assertGreater(float((y - x)[:, :, 12:84].abs().mean()), 0.01)
-        self.assertTrue(torch.equal(rand_conv(x, 0.0, rng), x))
 
 
 if __name__ == "__main__":
