@@ -1,7 +1,8 @@
 //! Whole-binary tests of `navcam segment` on the committed model and held-out simulator frames
 //! (tests/data/segment, see tests/data/README.md): masks are written at each image's size, the
-//! IoU against ground truth is reported, a missing model fails with a message naming it, and
-//! the stop 24 model finds the floor of a real photograph (Middlebury "Motorcycle").
+//! IoU against ground truth is reported, a missing model fails with a message naming it, the
+//! default and the stop 24 models find the floor of a real photograph (Middlebury
+//! "Motorcycle"), and the default marks little floor in real photographs that show none.
 
 mod common;
 
@@ -267,12 +268,13 @@ fn square_crops(out: &std::path::Path) -> Vec<(std::path::PathBuf, std::path::Pa
 }
 
 /// The one real photograph with a floor ground truth (the Middlebury garage; the mask is the
-/// floor plane of its ground-truth disparity, `models/train/disp_floor.py`): the stop 24 model,
-/// kept for it as `models/segment_sim_int8.onnx`, finds that floor (IoU 0.665 when committed).
-/// The default model's score there (0.334) is printed, not asserted: `models/README.md`,
-/// "Stop 28", says why the two disagree with the second renderer.
+/// floor plane of its ground-truth disparity, `models/train/disp_floor.py`): the default model
+/// (the stop 29 ensemble, IoU 0.596 when committed) and the stop 24 model kept as
+/// `models/segment_sim_int8.onnx` (0.665) find that floor. The single network of stop 27,
+/// `models/segment_single_int8.onnx`, scored 0.334 there; its score is printed, not asserted
+/// (`models/README.md`, "Stop 29", on how fragile one photograph's score is).
 #[test]
-fn the_stop_24_model_finds_the_real_garage_floor() {
+fn the_default_and_the_stop_24_models_find_the_real_garage_floor() {
     let dir = tempfile::tempdir().unwrap();
     let photo = data("middlebury-motorcycle/motorcycle_left.png");
     let truth = data("middlebury-motorcycle/floor_from_disp.png");
@@ -289,11 +291,52 @@ fn the_stop_24_model_finds_the_real_garage_floor() {
             serde_json::from_str(common::stdout_of(&mut cmd).trim()).unwrap();
         v["iou"].as_f64().expect("iou reported")
     };
-    let sim = iou_of("models/segment_sim_int8.onnx");
     let default = iou_of("models/segment_int8.onnx");
-    eprintln!("real garage floor IoU: stop 24 model {sim:.3}, default {default:.3}");
+    let sim = iou_of("models/segment_sim_int8.onnx");
+    let single = iou_of("models/segment_single_int8.onnx");
+    eprintln!(
+        "real garage floor IoU: default {default:.3}, stop 24 model {sim:.3}, stop 27 single network {single:.3}"
+    );
+    assert!(
+        default > 0.5,
+        "default model: IoU {default:.3} on the real garage floor"
+    );
     assert!(
         sim > 0.6,
         "stop 24 model: IoU {sim:.3} on the real garage floor"
     );
+}
+
+/// Real photographs with no floor in view (OpenCV's stereo calibration sample: a man holding a
+/// chessboard in an office, `tests/data/stereo-calib`): the default model marks at most a
+/// small share of each as floor (6-12 % when committed; the stop 24 model marks 26 % of
+/// left05, his striped shirt).
+#[test]
+fn the_default_model_marks_little_floor_where_a_real_photograph_shows_none() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut cmd = common::navcam();
+    cmd.args(["segment", "--json", "--model"])
+        .arg(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models/segment_int8.onnx"))
+        .arg("--out")
+        .arg(dir.path());
+    for name in ["left01.jpg", "left05.jpg", "left12.jpg"] {
+        cmd.arg(data(&format!("stereo-calib/{name}")));
+    }
+    let text = common::stdout_of(&mut cmd);
+    let shares: Vec<f64> = text
+        .lines()
+        .map(|l| {
+            let v: serde_json::Value = serde_json::from_str(l).unwrap();
+            v["floor_fraction"]
+                .as_f64()
+                .expect("floor_fraction reported")
+        })
+        .collect();
+    assert_eq!(shares.len(), 3, "{text}");
+    for s in &shares {
+        assert!(
+            *s < 0.15,
+            "floor shares {shares:.3?} of photographs with no floor"
+        );
+    }
 }

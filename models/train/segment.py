@@ -35,6 +35,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+import re
 import time
 from pathlib import Path
 
@@ -47,7 +49,7 @@ import torch.nn.functional as F
 from . import export as ex
 from .letterbox import content_rect, letterbox_mask, letterbox_u8, normalise, prob_to_mask
 from .segnet import FloorSegNet, macs
-from .standin import Camera
+from .standin import CAM_HEIGHT_M, HFOV_DEG, PITCH_DEG, Camera
 
 CLASSES = ("Left", "Straight", "Right", "Blocked")
 INPUT_NAME = "rgb"
@@ -119,17 +121,46 @@ def _hsv_jitter(img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     return cv2.cvtColor(hsv.astype(np.uint8), cv2.COLOR_HSV2RGB)
 
 
-_FLOOR_XY: dict[tuple[int, int], np.ndarray] = {}
+_FLOOR_XY: dict[tuple, np.ndarray] = {}
+
+# A sample's camera: (height m, pitch deg, horizontal field of view deg); None is the rig's.
+CameraKey = tuple[float, float, float] | None
 
 
-def _floor_xy(w: int, h: int) -> np.ndarray:
-    """Per pixel of a `w` x `h` frame of the product's rig (`standin.Camera`): the floor point
-    its ray meets (m, forward and left), NaN above the horizon. Cached per size."""
-    if (w, h) not in _FLOOR_XY:
-        cam = Camera(w, h)
-        xy = np.stack([cam.floor_x, cam.floor_y], axis=-1)
-        _FLOOR_XY[(w, h)] = np.where(cam.sees_floor[..., None], xy, np.nan).astype(np.float32)
-    return _FLOOR_XY[(w, h)]
+def sample_cameras(root: Path, pairs: list[tuple[Path, Path]]) -> list:
+    """The camera each sample was rendered from, read from `root/labels.jsonl` (`navcam sim
+    dataset` records it per sample; `--camera` renders from another than the rig's): a
+    (height m, pitch deg, horizontal field of view deg) key, or None for the product's rig
+    (also where a directory has no labels.jsonl or a record no camera)."""
+    cams: dict[str, tuple[float, float, float]] = {}
+    lab = root / "labels.jsonl"
+    if lab.exists():
+        for line in lab.read_text().splitlines():
+            if not line.strip():
+                continue
+            r = json.loads(line)
+            c = r.get("camera")
+            if c and r.get("left"):
+                hfov = math.degrees(2 * math.atan((c["width"] / 2) / c["fx"]))
+                key = (round(c["height_m"], 4), round(c["pitch_deg"], 4), round(hfov, 3))
+                rig = (CAM_HEIGHT_M, PITCH_DEG, HFOV_DEG)
+                cams[r["left"]] = None if all(abs(a - b) < 1e-3 for a, b in zip(key, rig)) else key
+    return [cams.get(p.relative_to(root).as_posix()) for p, _ in pairs]
+
+
+def _floor_xy(w: int, h: int, cam: CameraKey = None) -> np.ndarray:
+    """Per pixel of a `w` x `h` frame of the product's rig (`standin.Camera`), or of the camera
+    `cam` (`sample_cameras`): the floor point its ray meets (m, forward and left), NaN above
+    the horizon. Cached per size and camera."""
+    if (w, h, cam) not in _FLOOR_XY:
+        if cam is None:
+            c = Camera(w, h)
+        else:
+            height_m, pitch_deg, hfov = cam
+            c = Camera(w, h, height_m, pitch_deg, (w / 2) / math.tan(math.radians(hfov / 2)))
+        xy = np.stack([c.floor_x, c.floor_y], axis=-1)
+        _FLOOR_XY[(w, h, cam)] = np.where(c.sees_floor[..., None], xy, np.nan).astype(np.float32)
+    return _FLOOR_XY[(w, h, cam)]
 
 
 def _pattern(rng: np.random.Generator, n: int = 128) -> np.ndarray:
@@ -155,8 +186,10 @@ def _pattern(rng: np.random.Generator, n: int = 128) -> np.ndarray:
     return (c0[None, None] * (1 - t[..., None]) + c1[None, None] * t[..., None]).astype(np.float32)
 
 
-def retexture(img: np.ndarray, mask: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """Paints new surfaces on a frame of the product's rig, guided by its floor mask: the floor
+def retexture(img: np.ndarray, mask: np.ndarray, rng: np.random.Generator,
+              cam: CameraKey = None) -> np.ndarray:
+    """Paints new surfaces on a frame of the product's rig (or of the camera `cam`, see
+    `sample_cameras`), guided by its floor mask: the floor
     gets a procedural pattern laid on the floor plane (so it shrinks with distance as a real
     floor's does), the rest (or only the floor) another pattern in image coordinates; each new
     colour is multiplied by the frame's own brightness there, so shadows and shading stay. The
@@ -169,7 +202,7 @@ def retexture(img: np.ndarray, mask: np.ndarray, rng: np.random.Generator) -> np
     out = img.astype(np.float32) / 255.0
     mix = rng.uniform(0.6, 1.0)
     if rng.random() < 0.8:
-        xy = _floor_xy(w, h)
+        xy = _floor_xy(w, h, cam)
         tex = _pattern(rng)
         scale = rng.uniform(0.3, 3.0)
         a = rng.uniform(0, np.pi)
@@ -208,14 +241,15 @@ def cast_shadows(img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
 
 
 def augment(img: np.ndarray, mask: np.ndarray, rng: np.random.Generator,
-            retex: float = 0.0, shadows: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+            retex: float = 0.0, shadows: float = 0.0,
+            cam: CameraKey = None) -> tuple[np.ndarray, np.ndarray]:
     """One randomised copy of (frame, mask); both stay at the frame's size (the mask may have a
     second, "known" channel). With probability `retex` the surfaces are first repainted
-    (`retexture`; simulator frames only: it needs the product's rig and a full mask), with
+    (`retexture`; simulator frames only: it needs the frame's camera `cam` and a full mask), with
     probability `shadows` shadows are cast (`cast_shadows`)."""
     h, w = mask.shape[:2]
     if retex > 0 and mask.ndim == 2 and rng.random() < retex:
-        img = retexture(img, mask, rng)
+        img = retexture(img, mask, rng, cam)
     if shadows > 0 and rng.random() < shadows:
         img = cast_shadows(img, rng)
     if rng.random() < 0.5:
@@ -284,13 +318,14 @@ def rand_conv(x: torch.Tensor, p: float, rng: np.random.Generator) -> torch.Tens
 
 
 def make_batch(rgb, mask, idx, side, grid, rng, aug: bool, retex: float = 0.0,
-               shadows: float = 0.0):
+               shadows: float = 0.0, cams=None):
     xs, ys, vs = [], [], []
     f = side // grid
     for i in idx:
         src_rgb, src_mask = (rgb, mask) if not isinstance(i, tuple) else i[0]
         i = i if not isinstance(i, tuple) else i[1]
-        im, m = (augment(src_rgb[i], src_mask[i], rng, retex, shadows) if aug else (src_rgb[i], src_mask[i]))
+        cam = cams[i] if cams is not None and src_rgb is rgb else None
+        im, m = (augment(src_rgb[i], src_mask[i], rng, retex, shadows, cam) if aug else (src_rgb[i], src_mask[i]))
         xs.append(letterbox_u8(im, side))
         if m.ndim == 3:  # pseudo-label: floor and known channels; unknown pixels are ignored
             sq, valid = letterbox_mask(np.ascontiguousarray(m[..., 0]), side)
@@ -346,10 +381,22 @@ def train(args) -> None:
     rng = np.random.default_rng(args.seed)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    pairs = list_samples(Path(args.data))
     t0 = time.time()
-    rgb, mask = load_all(pairs, args.limit, args.seed)
-    print(f"loaded {len(rgb)} samples in {time.time() - t0:.0f}s", flush=True)
+    rgb, mask, cams = [], [], []
+    for d in args.data:
+        pairs = list_samples(Path(d))
+        c = sample_cameras(Path(d), pairs)
+        if args.limit is not None and args.limit < len(pairs):
+            keep = sorted(np.random.default_rng(args.seed).choice(len(pairs), args.limit, replace=False))
+            pairs, c = [pairs[i] for i in keep], [c[i] for i in keep]
+        r, m = load_all(pairs)
+        rgb.append(r)
+        mask.append(m)
+        cams += c
+    rgb, mask = np.concatenate(rgb), np.concatenate(mask)
+    n_off = sum(c is not None for c in cams)
+    print(f"loaded {len(rgb)} samples from {len(args.data)} dirs in {time.time() - t0:.0f}s "
+          f"({n_off} from {len(set(cams) - {None})} cameras other than the rig's)", flush=True)
     pseudo_pairs = [q for d in args.pseudo for q in list_pseudo(Path(d))]
     if pseudo_pairs:
         prgb, pmask = load_pseudo(pseudo_pairs)
@@ -393,7 +440,7 @@ def train(args) -> None:
                 idx = [((rgb, mask), i) for i in idx[: args.batch - n_p]] + [
                     ((prgb, pmask), int(j)) for j in rng.integers(0, len(prgb), n_p)]
             x, y, v = make_batch(rgb, mask, idx, args.side, grid, rng, True, args.retexture,
-                                  args.shadows)
+                                  args.shadows, cams)
             if args.randconv > 0:
                 x = rand_conv(x, args.randconv, rng)
             z = model.logits(x)
@@ -431,9 +478,36 @@ def load_ckpt(path: Path) -> tuple[FloorSegNet, dict]:
     return model.eval(), cfg
 
 
+class SegEnsemble(torch.nn.Module):
+    """Several segmenters on one input: the floor probability of their mean logit. Exported as
+    one ONNX graph (the members side by side), so the product loads it as any segmenter."""
+
+    def __init__(self, members: list[FloorSegNet]) -> None:
+        super().__init__()
+        self.members = torch.nn.ModuleList(members)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        z = self.members[0].logits(x)
+        for m in self.members[1:]:
+            z = z + m.logits(x)
+        return torch.sigmoid((1.0 / len(self.members)) * z)
+
+
+def _is_float_node(name: str, wanted: list[str]) -> bool:
+    """Whether ONNX node `name` is one of `wanted` (`--float-node`) or its copy in a later
+    ensemble member, which torch names with a suffix on the module (`/conv_stem_1/Conv`)."""
+    parts = name.split("/")
+    if len(parts) >= 2:
+        parts[-2] = re.sub(r"_\d+$", "", parts[-2])
+    return name in wanted or "/".join(parts) in wanted
+
+
 def export(args) -> None:
     torch.set_num_threads(args.threads)
-    model, cfg = load_ckpt(Path(args.ckpt))
+    loaded = [load_ckpt(Path(c)) for c in args.ckpt]
+    if len({c["side"] for _, c in loaded}) != 1:
+        raise SystemExit(f"{args.ckpt}: checkpoints of different input sides")
+    model, cfg = loaded[0] if len(loaded) == 1 else (SegEnsemble([m for m, _ in loaded]).eval(), loaded[0][1])
     side = cfg["side"]
     out = Path(args.out)
     flt = out.with_name(out.name.replace("_int8", "_float")) if "_int8" in out.name else out.with_suffix(".float.onnx")
@@ -450,14 +524,13 @@ def export(args) -> None:
             im, _ = augment(im, np.zeros(im.shape[:2], np.uint8), rng)
         calib.append(normalise(letterbox_u8(im, side)))
     calib = np.stack(calib).astype(np.float32)
-    exclude = ()
-    if args.depthwise == "float":
-        g = onnx.load(str(flt))
-        exclude = tuple(
-            n.name for n in g.graph.node
-            if n.op_type == "Conv" and any(a.name == "group" and a.i > 1 for a in n.attribute)
-        )
-    exclude = exclude + tuple(args.float_node)
+    g = onnx.load(str(flt))
+    exclude = tuple(
+        n.name for n in g.graph.node
+        if _is_float_node(n.name, args.float_node) or (
+            args.depthwise == "float" and n.op_type == "Conv"
+            and any(a.name == "group" and a.i > 1 for a in n.attribute))
+    )
     ex.quantise(flt, out, calib, input_name=INPUT_NAME, op_types=["Conv", "Clip", "Relu"],
                 required=("QLinearConv",), per_channel=args.per_channel, exclude=exclude,
                 calibrate=args.calibrate)
@@ -497,7 +570,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="cmd", required=True)
     t = sub.add_parser("train")
-    t.add_argument("--data", required=True)
+    t.add_argument("--data", required=True, action="append",
+                   help="class folders of `navcam sim dataset` (repeatable; `--limit` applies to each)")
     t.add_argument("--out", default="models/build/segment")
     t.add_argument("--side", type=int, default=128)
     t.add_argument("--blocks", type=int, default=5)
@@ -524,7 +598,8 @@ def main() -> None:
                    help="share of training samples passed through a random convolution "
                         "(`rand_conv`) before the network")
     e = sub.add_parser("export")
-    e.add_argument("--ckpt", required=True)
+    e.add_argument("--ckpt", required=True, action="append",
+                   help="a trained checkpoint; two or more: one ensemble graph (`SegEnsemble`)")
     e.add_argument("--data", required=True)
     e.add_argument("--out", default="models/segment_int8.onnx")
     e.add_argument("--float-out", default=None)

@@ -64,25 +64,27 @@ def label_from_free(f: list[float], blocked_max_m: float = BLOCKED_MAX_M) -> str
 
 
 class Camera:
-    """The left camera of the default rig at `width` x `height` (the field of view kept);
-    precomputes each pixel's ray (`rays`, robot frame: x forward, y left, z up; component 1
-    along the optical axis) and floor point (`floor_x`, `floor_y`, 0 where `sees_floor` is
-    false)."""
+    """The left camera of the default rig at `width` x `height` (the field of view kept), or
+    of another camera (`height_m`, `pitch_deg`, focal length `f` in pixels at this size; the
+    `--camera` of `navcam sim dataset`); precomputes each pixel's ray (`rays`, robot frame: x
+    forward, y left, z up; component 1 along the optical axis) and floor point (`floor_x`,
+    `floor_y`, 0 where `sees_floor` is false)."""
 
-    def __init__(self, width: int = WIDTH, height: int = HEIGHT) -> None:
-        self.f = (width / 2) / math.tan(math.radians(HFOV_DEG / 2))
+    def __init__(self, width: int = WIDTH, height: int = HEIGHT, height_m: float = CAM_HEIGHT_M,
+                 pitch_deg: float = PITCH_DEG, f: float | None = None) -> None:
+        self.f = f if f is not None else (width / 2) / math.tan(math.radians(HFOV_DEG / 2))
         self.cx, self.cy = width / 2, height / 2
-        p = math.radians(PITCH_DEG)
+        p = math.radians(pitch_deg)
         self.forward = np.array([math.cos(p), 0.0, -math.sin(p)])
         self.down = np.array([-math.sin(p), 0.0, -math.cos(p)])
         self.right = np.array([0.0, -1.0, 0.0])
-        self.centre = np.array([0.0, 0.0, CAM_HEIGHT_M])
+        self.centre = np.array([0.0, 0.0, height_m])
         u, v = np.meshgrid(np.arange(width) + 0.5, np.arange(height) + 0.5)
         xc, yc = (u - self.cx) / self.f, (v - self.cy) / self.f
         self.rays = rays = xc[..., None] * self.right + yc[..., None] * self.down + self.forward
         down_z = -rays[..., 2]
         self.sees_floor = down_z > 1e-6
-        t = np.where(self.sees_floor, CAM_HEIGHT_M / np.maximum(down_z, 1e-6), 0.0)
+        t = np.where(self.sees_floor, height_m / np.maximum(down_z, 1e-6), 0.0)
         self.floor_x = rays[..., 0] * t
         self.floor_y = rays[..., 1] * t
 

@@ -1,11 +1,15 @@
 """Tests of `segment.py`'s augmentation (dev only: python -m unittest models.train.test_segment)."""
 
+import json
+import math
+import tempfile
 import unittest
+from pathlib import Path
 
 import numpy as np
 import torch
 
-from .segment import rand_conv
+from .segment import _floor_xy, rand_conv, sample_cameras
 
 
 class RandConvTest(unittest.TestCase):
@@ -20,6 +24,29 @@ class RandConvTest(unittest.TestCase):
         self.assertGreater(float((y - x)[:, :, 12:84].abs().mean()), 0.01)
         self.assertTrue(torch.equal(rand_conv(x, 0.0, rng), x))
 
+
+class CameraTest(unittest.TestCase):
+    def test_floor_points_follow_the_samples_camera(self):
+        # The pixel on the optical axis sees the floor at height / tan(pitch) ahead; one row
+        # further down it sees nearer. The rig (None) is 0.95 m at 25 degrees.
+        for cam, height, pitch in [(None, 0.95, 25.0), ((1.2, 35.0, 70.0), 1.2, 35.0), ((0.5, 10.0, 61.0), 0.5, 10.0)]:
+            xy = _floor_xy(320, 240, cam)
+            want = height / math.tan(math.radians(pitch))
+            self.assertAlmostEqual(float(xy[119:121, 159:161, 0].mean()), want, delta=0.01 * want)
+            self.assertLess(xy[200, 160, 0], xy[120, 160, 0])
+        self.assertTrue(np.isnan(_floor_xy(320, 240, (0.5, 10.0, 61.0))[0, 160, 0]))  # sky
+
+    def test_cameras_are_read_from_labels(self):
+        with tempfile.TemporaryDirectory() as d:
+            root = Path(d)
+            cam = {"width": 320, "height": 240, "fx": 160 / math.tan(math.radians(35)),
+                   "height_m": 1.2, "pitch_deg": 35.0}
+            rig = dict(cam, fx=160 / math.tan(math.radians(30.5)), height_m=0.95, pitch_deg=25.0)
+            lines = [{"left": "Left/0000.left.png", "camera": cam},
+                     {"left": "Left/0001.left.png", "camera": rig}]
+            (root / "labels.jsonl").write_text("\n".join(json.dumps(r) for r in lines) + "\n")
+            pairs = [(root / f"Left/000{i}.left.png", root / f"Left/000{i}.floor.png") for i in range(3)]
+            self.assertEqual(sample_cameras(root, pairs), [(1.2, 35.0, 70.0), None, None])
 
 
 if __name__ == "__main__":
