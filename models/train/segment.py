@@ -27,8 +27,13 @@ random brightness / contrast / gamma / saturation, hue rotation, per-channel gai
 balance), Gaussian blur, Gaussian + salt noise, JPEG re-encoding at quality 20..95, and
 horizontal flips; plus mild geometry (random crop of 80..100 % of the frame, resized back).
 Off by default, for other renderers and real rooms: `--retexture` repaints the surfaces guided
-by the mask, `--shadows` casts random soft shadows, `--randconv` passes samples through a
-random convolution (RandConv) after letterboxing.
+by the mask (the floor's pattern laid through each sample's camera, from `labels.jsonl`),
+`--shadows` casts random soft shadows, `--randconv` passes samples through a random convolution
+(RandConv) after letterboxing. `--data` is repeatable (e.g. the rig's frames and frames of other
+cameras, `navcam sim dataset --camera`).
+
+`export` with several `--ckpt` writes one ensemble graph (`SegEnsemble`: the mean of the
+members' logits), quantised as one model; the product's default segmenter is such a pair.
 """
 
 from __future__ import annotations
@@ -127,7 +132,7 @@ _FLOOR_XY: dict[tuple, np.ndarray] = {}
 CameraKey = tuple[float, float, float] | None
 
 
-def sample_cameras(root: Path, pairs: list[tuple[Path, Path]]) -> list:
+def sample_cameras(root: Path, pairs: list[tuple[Path, Path]]) -> list[CameraKey]:
     """The camera each sample was rendered from, read from `root/labels.jsonl` (`navcam sim
     dataset` records it per sample; `--camera` renders from another than the rig's): a
     (height m, pitch deg, horizontal field of view deg) key, or None for the product's rig

@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .segment import _floor_xy, rand_conv, sample_cameras
+from .segment import SegEnsemble, _floor_xy, _is_float_node, rand_conv, sample_cameras
+from .segnet import FloorSegNet
 
 
 class RandConvTest(unittest.TestCase):
@@ -47,6 +48,27 @@ class CameraTest(unittest.TestCase):
             (root / "labels.jsonl").write_text("\n".join(json.dumps(r) for r in lines) + "\n")
             pairs = [(root / f"Left/000{i}.left.png", root / f"Left/000{i}.floor.png") for i in range(3)]
             self.assertEqual(sample_cameras(root, pairs), [(1.2, 35.0, 70.0), None, None])
+
+
+class EnsembleTest(unittest.TestCase):
+    def test_the_ensemble_is_the_mean_of_its_members_logits(self):
+        torch.manual_seed(0)
+        a, b = (FloorSegNet(blocks=5, skip=3, width=16, pretrained=False).eval() for _ in range(2))
+        x = torch.randn(2, 3, 96, 96)
+        with torch.no_grad():
+            za, zb = a.logits(x), b.logits(x)
+            self.assertGreater(float((za - zb).abs().mean()), 1e-3)  # two different members
+            got = SegEnsemble([a, b]).eval()(x)
+            torch.testing.assert_close(got, torch.sigmoid((za + zb) / 2))
+            torch.testing.assert_close(SegEnsemble([a]).eval()(x), torch.sigmoid(za))
+
+    def test_float_nodes_name_every_members_copy(self):
+        wanted = ["/conv_stem/Conv", "/blocks.0/project_conv/Conv"]
+        self.assertTrue(_is_float_node("/conv_stem/Conv", wanted))
+        self.assertTrue(_is_float_node("/conv_stem_1/Conv", wanted))
+        self.assertTrue(_is_float_node("/blocks.0/project_conv_2/Conv", wanted))
+        self.assertFalse(_is_float_node("/blocks.0/depthwise_conv_1/Conv", wanted))
+        self.assertFalse(_is_float_node("/blocks.1/project_conv/Conv", wanted))
 
 
 if __name__ == "__main__":
