@@ -32,6 +32,8 @@ by the mask (the floor's pattern laid through each sample's camera, from `labels
 (RandConv) after letterboxing. `--data` is repeatable (e.g. the rig's frames and frames of other
 cameras, `navcam sim dataset --camera`).
 
+`--teacher CKPT` (repeatable) distils: the target becomes the truth mixed with the teacher's
+(or the teachers' ensemble's) floor probability on the same augmented frame (`--teacher-weight`).
 `export` with several `--ckpt` writes one ensemble graph (`SegEnsemble`: the mean of the
 members' logits), quantised as one model; the product's default segmenter is such a pair.
 """
@@ -422,6 +424,11 @@ def train(args) -> None:
     print(f"blocks={args.blocks} skip={args.skip} width={args.width} side={args.side} grid={grid} "
           f"MACs={macs(model, args.side) / 1e6:.1f}M params={sum(p.numel() for p in model.parameters())}", flush=True)
     model.sigmoid = False
+    teacher = None
+    if args.teacher:
+        members = [load_ckpt(Path(c))[0] for c in args.teacher]
+        teacher = (members[0] if len(members) == 1 else SegEnsemble(members)).eval()
+        print(f"distilling from {args.teacher} (weight {args.teacher_weight})", flush=True)
     opt = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=1e-4)
     deadline = t0 + args.max_minutes * 60
     steps_per_epoch = len(tr_idx) // args.batch
@@ -448,6 +455,9 @@ def train(args) -> None:
                                   args.shadows, cams)
             if args.randconv > 0:
                 x = rand_conv(x, args.randconv, rng)
+            if teacher is not None:  # distillation: the target mixes the truth and the teacher
+                with torch.no_grad():
+                    y = (1 - args.teacher_weight) * y + args.teacher_weight * teacher(x)
             z = model.logits(x)
             loss = (F.binary_cross_entropy_with_logits(z, y, reduction="none") * v).sum() / v.sum()
             opt.zero_grad()
@@ -602,6 +612,11 @@ def main() -> None:
     t.add_argument("--randconv", type=float, default=0.0,
                    help="share of training samples passed through a random convolution "
                         "(`rand_conv`) before the network")
+    t.add_argument("--teacher", action="append", default=[],
+                   help="distil: a checkpoint (repeatable: their ensemble) whose floor "
+                        "probability is mixed into the target")
+    t.add_argument("--teacher-weight", type=float, default=0.5,
+                   help="share of the teacher's probability in the target (the rest: the truth)")
     e = sub.add_parser("export")
     e.add_argument("--ckpt", required=True, action="append",
                    help="a trained checkpoint; two or more: one ensemble graph (`SegEnsemble`)")
