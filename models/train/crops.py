@@ -3,8 +3,9 @@ under many framings (dev only; never run in CI).
 
 A photograph of another aspect than the rig's 4:3 must be fitted to the frame before the
 segmenter reads it, and the score on one framing is fragile: on the Middlebury garage
-(741x500) the default segmenter's floor IoU is 0.334 read whole (`navcam segment`'s `auto`
-layout rebuilds a taller frame around it) and 0.641 on its centred 4:3 crop. This writes the
+(741x500) stop 27's segmenter (`models/segment_single_int8.onnx`) scores floor IoU 0.334 read
+whole (`navcam segment`'s `auto` layout rebuilds a taller frame around it) and 0.641 on its
+centred 4:3 crop. This writes the
 crops a 4:3 camera would see from the same place with a narrower view: 100 / 88 / 76 % of
 the largest 4:3 crop, each at the 3 x 3 positions top / middle / bottom x left / centre / right
 (fewer where they coincide), as `cNN.png` and `cNN.gt.png`:
