@@ -27,6 +27,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from .segment import iou_counts
+
 SCALES = (1.0, 0.88, 0.76)
 
 
@@ -67,9 +69,8 @@ def pool(lines) -> dict:
         if not line.strip():
             continue
         r = json.loads(line)
-        p = cv2.imread(r["mask"], cv2.IMREAD_GRAYSCALE) >= 128
-        t = cv2.imread(r["image"].replace(".png", ".gt.png"), cv2.IMREAD_GRAYSCALE) >= 128
-        i, u = int((p & t).sum()), int((p | t).sum())
+        i, u = iou_counts(cv2.imread(r["mask"], cv2.IMREAD_GRAYSCALE),
+                          cv2.imread(r["image"].replace(".png", ".gt.png"), cv2.IMREAD_GRAYSCALE))
         inter += i
         union += u
         per.append(i / u if u else 1.0)

@@ -106,11 +106,17 @@ def load_pseudo(pairs):
     return np.stack(rgb), np.stack(mask)
 
 
+def subsample(n: int, limit: int | None, seed: int) -> list[int]:
+    """Indices of `limit` of `n` items drawn at random (all `n` when `limit` is None or not
+    smaller), in order."""
+    if limit is None or limit >= n:
+        return list(range(n))
+    return sorted(int(i) for i in np.random.default_rng(seed).choice(n, limit, replace=False))
+
+
 def load_all(pairs, limit: int | None = None, seed: int = 0):
     """RGB frames (N x H x W x 3 uint8) and floor masks (N x H x W uint8)."""
-    if limit is not None and limit < len(pairs):
-        idx = np.random.default_rng(seed).choice(len(pairs), limit, replace=False)
-        pairs = [pairs[i] for i in sorted(idx)]
+    pairs = [pairs[i] for i in subsample(len(pairs), limit, seed)]
     rgb, mask = [], []
     for p, f in pairs:
         rgb.append(cv2.cvtColor(cv2.imread(str(p), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB))
@@ -392,11 +398,10 @@ def train(args) -> None:
     rgb, mask, cams = [], [], []
     for d in args.data:
         pairs = list_samples(Path(d))
-        c = sample_cameras(Path(d), pairs)
-        if args.limit is not None and args.limit < len(pairs):
-            keep = sorted(np.random.default_rng(args.seed).choice(len(pairs), args.limit, replace=False))
-            pairs, c = [pairs[i] for i in keep], [c[i] for i in keep]
+        keep = subsample(len(pairs), args.limit, args.seed)
+        pairs = [pairs[i] for i in keep]
         r, m = load_all(pairs)
+        c = sample_cameras(Path(d), pairs)
         rgb.append(r)
         mask.append(m)
         cams += c
