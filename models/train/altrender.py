@@ -1,8 +1,11 @@
 """A second, independent renderer of labelled floor scenes, to measure how navcam's models
-generalise beyond the simulator they were trained on (dev only; never run in CI).
+generalise beyond the simulator they were trained on, and (since stop 30) a second source of
+segmenter training frames (dev only; never run in CI).
 
     python -m models.train.altrender --out /work/data/alt-v1 --n 1000 --seed 1 \
         --textures /tmp/sktex
+    # training frames: procedural textures only, so the photographs stay unseen in training
+    python -m models.train.altrender --out /work/data/alt-tr/s101 --n 1500 --seed 101
 
 navcam's own simulator (`src/sim/`) renders every training and test set; a model tuned on it
 may have learnt its look (its textures, its light, its objects) instead of "floor". This module
@@ -73,8 +76,10 @@ def label_from_free(f: np.ndarray) -> str:
 class Textures:
     """Grey-level texture tiles (values about 0..1) from image files and procedures."""
 
-    def __init__(self, folder: Path | None, rng: np.random.Generator):
+    def __init__(self, folder: Path | None, rng: np.random.Generator,
+                 photo_share: float | None = None):
         self.photos: list[np.ndarray] = []
+        self.photo_share = photo_share
         self.floor_photos: list[np.ndarray] = []
         if folder is not None:
             for p in sorted(folder.iterdir()):
@@ -111,7 +116,11 @@ class Textures:
         return np.repeat(t[:, :, None], 3, axis=2).astype(np.float32)
 
     def draw(self, photo_p: float, floor: bool = False) -> np.ndarray:
+        """A texture: a photograph with probability `photo_p` (or the `photo_share` given at
+        construction, for every surface) where there are photographs, else a procedural one."""
         bank = self.floor_photos if floor else self.photos
+        if self.photo_share is not None:
+            photo_p = self.photo_share
         if bank and self.rng.random() < photo_p:
             t = bank[int(self.rng.integers(0, len(bank)))]
             if self.rng.random() < 0.5:
@@ -468,9 +477,12 @@ def main() -> None:
     ap.add_argument("--textures", type=Path, default=None,
                     help="folder of PNG / JPEG images used as textures (else procedural only)")
     ap.add_argument("--per-scene", type=int, default=4, help="poses drawn per room")
+    ap.add_argument("--photo-share", type=float, default=None,
+                    help="every surface takes a photograph with this probability (default: "
+                         "floors and objects 0.5, walls 0.15)")
     args = ap.parse_args()
     rng = np.random.default_rng(args.seed)
-    tex = Textures(args.textures, rng)
+    tex = Textures(args.textures, rng, args.photo_share)
     quota = {c: args.n // 4 + (1 if i < args.n % 4 else 0) for i, c in enumerate(LABELS)}
     counts = {c: 0 for c in LABELS}
     for c in LABELS:

@@ -82,6 +82,20 @@ class AltRender(unittest.TestCase):
         _, m2 = augment(img, mask, np.random.default_rng(5), 1.0, 1.0)
         self.assertEqual(m2.shape, mask.shape)
 
+    def test_photo_share_sets_how_often_a_surface_takes_a_photograph(self):
+        def photos(share, floor):
+            tex = ar.Textures(None, np.random.default_rng(6), share)
+            photo = np.full((8, 8, 3), 0.5, np.float32)
+            tex.photos, tex.floor_photos = [photo], [photo]
+            # a photograph (8 x 8, perhaps made grey) or a procedural tile (256 x 256)
+            return sum(tex.draw(0.15, floor=floor).shape[0] == 8 for _ in range(400))
+
+        # The default: each call's own share (walls 0.15); --photo-share 1.0: always; 0: never.
+        self.assertTrue(30 < photos(None, False) < 95)
+        self.assertEqual(photos(1.0, False), 400)
+        self.assertEqual(photos(1.0, True), 400)
+        self.assertEqual(photos(0.0, True), 0)
+
 
 if __name__ == "__main__":
     unittest.main()
