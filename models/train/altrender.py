@@ -1,6 +1,7 @@
 """A second, independent renderer of labelled floor scenes, to measure how navcam's models
-generalise beyond the simulator they were trained on, and (since stop 30) a second source of
-segmenter training frames (dev only; never run in CI).
+generalise beyond the simulator they were trained on (dev only; never run in CI). Stop 30 also
+tried it as a second source of segmenter training frames (`models/README.md`, "Stop 30"; not in
+the committed models).
 
     python -m models.train.altrender --out /work/data/alt-v1 --n 1000 --seed 1 \
         --textures /tmp/sktex
