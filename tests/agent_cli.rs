@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 use std::process::Stdio;
 
 fn demo_walk() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("data/demo-walk")
+    common::repo("data/demo-walk")
 }
 
 fn last_json(stdout: &[u8]) -> Value {
@@ -147,7 +147,7 @@ fn run_replays_a_session_to_a_separate_robot_process_over_a_lossy_link() {
     let stderr = String::from_utf8_lossy(&o.stderr);
     // Without models in the tree, `run` refuses to start (the robot needs its classifier);
     // with them it must have driven the robot.
-    let models = Path::new(env!("CARGO_MANIFEST_DIR")).join("models/classifier_int8.onnx");
+    let models = common::repo("models/classifier_int8.onnx");
     if !models.exists() {
         assert!(!o.status.success());
         assert!(stderr.contains("classifier_int8.onnx"), "{stderr}");

@@ -6,12 +6,7 @@
 
 mod common;
 
-use common::data;
-
-/// A committed model by its path in the repository.
-fn model(rel: &str) -> std::path::PathBuf {
-    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(rel)
-}
+use common::{data, repo};
 use navcam::imageio::read_gray;
 
 #[test]
@@ -21,7 +16,7 @@ fn segment_writes_masks_at_the_image_size_and_scores_them() {
     let a = data("segment/Straight/0000.left.png");
     let b = data("segment/fixtures/portrait_150x223.png");
     let ta = data("segment/Straight/0000.floor.png");
-    let model = model("models/segment_int8.onnx");
+    let model = repo("models/segment_int8.onnx");
     let run = common::navcam()
         .args(["segment", "--model"])
         .arg(&model)
@@ -110,7 +105,7 @@ fn segment_without_a_model_names_the_file() {
 fn eval_runs_the_seg_pipeline() {
     // The classifier stand-in (synthetic masks) stands in for the product classifier here:
     // the check is that `seg` runs segmenter -> classifier end to end and scores every sample.
-    let model = model("models/segment_int8.onnx");
+    let model = repo("models/segment_int8.onnx");
     let run = common::navcam()
         .args(["eval", "--pipeline", "seg", "--data"])
         .arg(data("segment"))
@@ -286,7 +281,7 @@ fn the_default_and_the_stop_24_models_find_the_real_garage_floor() {
     let iou_of = |rel: &str| {
         let mut cmd = common::navcam();
         cmd.args(["segment", "--json", "--model"])
-            .arg(model(rel))
+            .arg(repo(rel))
             .arg("--out")
             .arg(dir.path())
             .arg(&photo)
@@ -321,7 +316,7 @@ fn the_default_model_marks_little_floor_where_a_real_photograph_shows_none() {
     let dir = tempfile::tempdir().unwrap();
     let mut cmd = common::navcam();
     cmd.args(["segment", "--json", "--model"])
-        .arg(model("models/segment_int8.onnx"))
+        .arg(repo("models/segment_int8.onnx"))
         .arg("--out")
         .arg(dir.path());
     for name in ["left01.jpg", "left05.jpg", "left12.jpg"] {

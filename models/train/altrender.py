@@ -80,8 +80,8 @@ class Textures:
     def __init__(self, folder: Path | None, rng: np.random.Generator,
                  photo_share: float | None = None):
         self.photos: list[np.ndarray] = []
-        self.photo_share = photo_share
         self.floor_photos: list[np.ndarray] = []
+        self.photo_share = photo_share
         if folder is not None:
             for p in sorted(folder.iterdir()):
                 if p.suffix.lower() in (".png", ".jpg", ".jpeg"):

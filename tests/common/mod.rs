@@ -25,11 +25,14 @@ pub fn navcam() -> Command {
     }
 }
 
+/// Path of a committed file by its path in the repository (e.g. `models/segment_int8.onnx`).
+pub fn repo(rel: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(rel)
+}
+
 /// Path of a committed fixture under `tests/data/`.
 pub fn data(rel: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/data")
-        .join(rel)
+    repo("tests/data").join(rel)
 }
 
 /// Runs `cmd`, which must succeed (else the test fails with its stderr), and returns its stdout.
