@@ -425,7 +425,15 @@ def render(scene: Scene, pose, rng: np.random.Generator):
     fall = 1.0 / (1.0 + 0.05 * dist[..., 0] ** 2)
     shade = scene.ambient + scene.diffuse * lam * lit * fall
     img = colour * shade[..., None]
-    # camera: auto exposure to a mean level drawn per frame, then white balance
+    left = camera_effects(img, rng)
+    mask = Image.fromarray(np.where(is_floor, 255, 0).astype(np.uint8))
+    return left, mask
+
+
+def camera_effects(img: np.ndarray, rng: np.random.Generator) -> Image.Image:
+    """A webcam's look on a linear float image (H x W x 3): auto exposure to a mean level
+    drawn per frame, white balance, vignetting, gamma, blur, noise and a JPEG round trip (also
+    `blendrender.py`'s)."""
     img = img * (rng.uniform(0.3, 0.55) / max(float(img.mean()), 1e-3))
     img = img * rng.uniform(0.85, 1.15, size=3)
     yy, xx = np.mgrid[0:H, 0:W]
@@ -440,9 +448,7 @@ def render(scene: Scene, pose, rng: np.random.Generator):
     buf = io.BytesIO()
     pil.save(buf, format="JPEG", quality=int(rng.integers(40, 96)))
     buf.seek(0)
-    left = Image.open(buf).convert("RGB")
-    mask = Image.fromarray(np.where(is_floor, 255, 0).astype(np.uint8))
-    return left, mask
+    return Image.open(buf).convert("RGB")
 
 
 def draw_pose(scene: Scene, polys, pts, rng):
