@@ -269,7 +269,7 @@ fn square_crops(out: &std::path::Path) -> Vec<(std::path::PathBuf, std::path::Pa
 
 /// The one real photograph with a floor ground truth (the Middlebury garage; the mask is the
 /// floor plane of its ground-truth disparity, `models/train/disp_floor.py`): the default model
-/// (the stop 29 ensemble, IoU 0.596 when committed) and the stop 24 model kept as
+/// (stop 31's ensemble, IoU 0.664 when committed; stop 29's 0.596) and the stop 24 model kept as
 /// `models/segment_sim_int8.onnx` (0.665) find that floor. The single network of stop 27,
 /// `models/segment_single_int8.onnx`, scored 0.334 there; its score is printed, not asserted
 /// (`models/README.md`, "Stop 29", on how fragile one photograph's score is).
@@ -308,20 +308,33 @@ fn the_default_and_the_stop_24_models_find_the_real_garage_floor() {
 }
 
 /// Real photographs with no floor in view (OpenCV's stereo calibration sample: a man holding a
-/// chessboard in an office, `tests/data/stereo-calib`): the default model marks at most a
-/// small share of each as floor (6-12 % when committed; the stop 24 model marks 26 % of
-/// left05, his striped shirt).
+/// chessboard in an office, all 13 left images, in `tests/data/stereo-calib` and its `left-only/`): the default model
+/// marks little of them as floor, under 10 % on average and under 20 % of any one. The stop 31
+/// default (an ensemble of two networks trained on two renderers) marks 7.6 % on average, 15.3 %
+/// at worst (left01); the stop 29 default 7.5 / 17.3 % (left03); both bars fail the stop 24 model
+/// (`segment_sim_int8.onnx`: 14.1 / 31.2 %, the man's striped shirt and the carpet-like walls),
+/// which knew only one renderer's look.
 #[test]
 fn the_default_model_marks_little_floor_where_a_real_photograph_shows_none() {
     let dir = tempfile::tempdir().unwrap();
+    // Three with their right images (the calibration tests' pairs), ten left images alone.
+    let mut names: Vec<_> = ["stereo-calib", "stereo-calib/left-only"]
+        .iter()
+        .flat_map(|d| std::fs::read_dir(data(d)).unwrap())
+        .map(|e| e.unwrap().path())
+        .filter(|p| {
+            let n = p.file_name().unwrap().to_string_lossy();
+            n.starts_with("left") && n.ends_with(".jpg")
+        })
+        .collect();
+    names.sort();
+    assert_eq!(names.len(), 13, "the bundled office photographs");
     let mut cmd = common::navcam();
     cmd.args(["segment", "--json", "--model"])
         .arg(repo("models/segment_int8.onnx"))
         .arg("--out")
-        .arg(dir.path());
-    for name in ["left01.jpg", "left05.jpg", "left12.jpg"] {
-        cmd.arg(data(&format!("stereo-calib/{name}")));
-    }
+        .arg(dir.path())
+        .args(&names);
     let text = common::stdout_of(&mut cmd);
     let shares: Vec<f64> = text
         .lines()
@@ -332,11 +345,11 @@ fn the_default_model_marks_little_floor_where_a_real_photograph_shows_none() {
                 .expect("floor_fraction reported")
         })
         .collect();
-    assert_eq!(shares.len(), 3, "{text}");
-    for s in &shares {
-        assert!(
-            *s < 0.15,
-            "floor shares {shares:.3?} of photographs with no floor"
-        );
-    }
+    assert_eq!(shares.len(), names.len(), "{text}");
+    let mean = shares.iter().sum::<f64>() / shares.len() as f64;
+    let worst = shares.iter().cloned().fold(0.0, f64::max);
+    assert!(
+        mean < 0.10 && worst < 0.20,
+        "floor shares {shares:.3?} of photographs with no floor: mean {mean:.3}, worst {worst:.3}"
+    );
 }

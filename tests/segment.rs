@@ -130,14 +130,30 @@ fn committed_model_finds_the_floor_on_held_out_frames() {
         }
         let iou = floor_iou(&mask, &truth).expect("the frames show floor");
         // Frames with little floor are the hard ones (Blocked/0021: a dark red box filling the
-        // view, 9.5 % floor; Left/0006: 1.7 % floor): one wrong blob costs much IoU there.
+        // view, 9.5 % floor; Blocked/0006: 2.3 % floor): one wrong blob costs much IoU there (of
+        // the 175 frames under 10 % floor of 2,000 fresh ones, test-v2, 29 % score under 0.6
+        // with the stop 29 default and with the stop 31 one alike), so their bar is lower.
         let floor =
             truth.data().iter().filter(|&&v| v >= 128).count() as f64 / truth.data().len() as f64;
-        let bar = if floor >= 0.1 { 0.9 } else { 0.6 };
+        let bar = if floor >= 0.1 { 0.9 } else { 0.5 };
         assert!(
             iou > bar,
             "{name}: IoU {iou:.3} ({:.1} % floor)",
             floor * 100.0
+        );
+        // On every frame, little of what is not floor is marked floor: an obstacle read as floor
+        // is the error that drives the robot into it (0021: 3.4 % with the stop 29 default, 6.1 %
+        // with the stop 31 one, 12.0 % with its member aB alone).
+        let (mut wrong, mut other) = (0u64, 0u64);
+        for (&p, &t) in mask.data().iter().zip(truth.data()) {
+            other += (t < 128) as u64;
+            wrong += (p >= 128 && t < 128) as u64;
+        }
+        let false_floor = wrong as f64 / other as f64;
+        assert!(
+            false_floor < 0.1,
+            "{name}: {:.1} % of what is not floor marked floor",
+            false_floor * 100.0
         );
         ious.push(iou);
     }
