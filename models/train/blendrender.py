@@ -24,8 +24,8 @@ that mirror the room, rugs (floor, but looking like an object), Blender's proced
 (brick, wave, noise, Voronoi, checker, magic; bump-mapped), bevelled edges, and furniture and
 people instead of primitives: sofas, chairs, round and square tables, shelves, cabinets, plants,
 bins, pillars, people, low steps. The camera is the rig of `src/rig.rs` (0.95 m up, pitched 25 deg
-down, fx = fy = 271.63 px at 320x240). Rendering takes about N s a frame on this machine's two
-cores (see `models/README.md`, "A third renderer").
+down, fx = fy = 271.63 px at 320x240). Rendering takes about 5 s a frame on this machine's two
+cores (see `models/README.md`, "Stop 31").
 """
 
 from __future__ import annotations
