@@ -308,12 +308,12 @@ fn the_default_and_the_stop_24_models_find_the_real_garage_floor() {
 }
 
 /// Real photographs with no floor in view (OpenCV's stereo calibration sample: a man holding a
-/// chessboard in an office, all 13 left images, in `tests/data/stereo-calib` and its `left-only/`): the default model
-/// marks little of them as floor, under 10 % on average and under 20 % of any one. The stop 31
-/// default (an ensemble of two networks trained on two renderers) marks 7.6 % on average, 15.3 %
-/// at worst (left01); the stop 29 default 7.5 / 17.3 % (left03); both bars fail the stop 24 model
-/// (`segment_sim_int8.onnx`: 14.1 / 31.2 %, the man's striped shirt and the carpet-like walls),
-/// which knew only one renderer's look.
+/// chessboard in an office; all 13 left images, in `tests/data/stereo-calib` and its
+/// `left-only/`): the default model marks little of them as floor, under 10 % on average and
+/// under 20 % of any one. The stop 31 default (an ensemble of two networks trained on two
+/// renderers) marks 7.6 % on average, 15.3 % at worst (left01); the stop 29 default 7.5 / 17.3 %
+/// (left03); the stop 24 model (`segment_sim_int8.onnx`, one renderer's look only) fails both
+/// bars with 14.1 / 31.2 % (his striped shirt among them).
 #[test]
 fn the_default_model_marks_little_floor_where_a_real_photograph_shows_none() {
     let dir = tempfile::tempdir().unwrap();
