@@ -132,7 +132,6 @@ class Room:
         self.world = float(rng.uniform(0.0, 0.05))
         self.look = str(rng.choice(["None", "Medium Low Contrast", "Medium High Contrast", "High Contrast"]))
         self._walls(walls)
-        self.n_obstacles = 0
         obstacle_polys = []
         for _ in range(int(rng.integers(3, 15))):
             poly = self._furniture()
