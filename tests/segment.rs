@@ -124,9 +124,12 @@ fn committed_model_finds_the_floor_on_held_out_frames() {
         seg.segment(&frame, &mut mask).unwrap();
         assert_eq!(mask.size(), frame.size(), "{name}");
         assert!(mask.data().iter().all(|&v| v == 0 || v == 255), "{name}");
+        let (mut wrong, mut other) = (0u64, 0u64);
         for (&p, &t) in mask.data().iter().zip(truth.data()) {
             inter += (p >= 128 && t >= 128) as u64;
             union += (p >= 128 || t >= 128) as u64;
+            other += (t < 128) as u64;
+            wrong += (p >= 128 && t < 128) as u64;
         }
         let iou = floor_iou(&mask, &truth).expect("the frames show floor");
         // Frames with little floor are the hard ones (Blocked/0021: a dark red box filling the
@@ -144,11 +147,6 @@ fn committed_model_finds_the_floor_on_held_out_frames() {
         // On every frame, little of what is not floor is marked floor: an obstacle read as floor
         // is the error that drives the robot into it (0021: 3.4 % with the stop 29 default, 6.1 %
         // with the stop 31 one, 12.0 % with its member aB alone).
-        let (mut wrong, mut other) = (0u64, 0u64);
-        for (&p, &t) in mask.data().iter().zip(truth.data()) {
-            other += (t < 128) as u64;
-            wrong += (p >= 128 && t < 128) as u64;
-        }
         let false_floor = wrong as f64 / other as f64;
         assert!(
             false_floor < 0.1,
