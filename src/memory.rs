@@ -36,8 +36,17 @@
 //! about 0.38 m they are inside the decider's stop distance, so something that fills the bottom
 //! of the view stops the robot instead of being approached. (With a 0.3 m margin, steps shortened
 //! to end 0.35 m before such a foot still touched the obstacle: `navcam sim drive --policy agent
-//! --worlds 50 --seed 1000` had 13 collisions, with 0.45 m it has 2.) Points farther than `radius_m` from the robot
-//! are forgotten (dead reckoning drifts). Everything is fixed-size: nothing is allocated per frame.
+//! --worlds 50 --seed 1000` had 13 collisions, with 0.45 m it has 2.) Placed so near, a foot
+//! seen at a bottom corner of the frame falls inside the straight corridor, so an obstacle beside
+//! the path stops the robot: of test-v2's 500 Straight samples, `navcam eval --pipeline agent`
+//! reads 66 as an obstacle stop, 58 of them with ground truth covering part of the bottom row.
+//! Stop 32 tried placing hidden feet where stereo measured what covers the column (the nearest
+//! matched point of its bottom rows, less 0.1-0.15 m, clamped between this foot and the visible
+//! floor): 22 such stops were left, agent accuracy on test-v2 rose from 81.80 % to 82.35 /
+//! 82.40 % (two variants), but closed loop (seeds 1000 / 7000 / 31337 / 4242, 50 worlds each)
+//! gave 9 collisions in 3,096-3,111 m against 5 in 2,943 m, so it was not kept. Points farther
+//! than `radius_m` from the robot are forgotten (dead reckoning drifts). Everything is
+//! fixed-size: nothing is allocated per frame.
 
 use crate::image::Gray;
 use crate::nav::{CORRIDOR_WIDTH_M, FREE_CAP_M, FreeSpace, HEADINGS_DEG};

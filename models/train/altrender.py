@@ -430,10 +430,14 @@ def render(scene: Scene, pose, rng: np.random.Generator):
     return left, mask
 
 
-def camera_effects(img: np.ndarray, rng: np.random.Generator) -> Image.Image:
+def camera_effects(img: np.ndarray, rng: np.random.Generator,
+                   noise_rng: np.random.Generator | None = None) -> Image.Image:
     """A webcam's look on a linear float image (H x W x 3): auto exposure to a mean level
     drawn per frame, white balance, vignetting, gamma, blur, noise and a JPEG round trip (also
-    `blendrender.py`'s)."""
+    `blendrender.py`'s). For the second camera of a stereo pair, pass a generator in the state
+    the first camera's started from, and `noise_rng`: every setting is drawn the same (the
+    exposure then adapts to the view's own brightness, as each webcam's auto exposure does) but
+    the sensor noise comes from `noise_rng`."""
     img = img * (rng.uniform(0.3, 0.55) / max(float(img.mean()), 1e-3))
     img = img * rng.uniform(0.85, 1.15, size=3)
     yy, xx = np.mgrid[0:H, 0:W]
@@ -443,7 +447,11 @@ def camera_effects(img: np.ndarray, rng: np.random.Generator) -> Image.Image:
     im8 = (img * 255).astype(np.uint8)
     pil = Image.fromarray(im8)
     pil = pil.filter(ImageFilter.GaussianBlur(rng.uniform(0.0, 1.2)))
-    arr = np.asarray(pil).astype(np.float32) + rng.normal(0, rng.uniform(1, 7), size=(H, W, 3))
+    sigma = rng.uniform(1, 7)
+    noise = rng.normal(0, sigma, size=(H, W, 3))
+    if noise_rng is not None:  # drawn from `rng` all the same, so that its later draws agree
+        noise = noise_rng.normal(0, sigma, size=(H, W, 3))
+    arr = np.asarray(pil).astype(np.float32) + noise
     pil = Image.fromarray(np.clip(arr, 0, 255).astype(np.uint8))
     buf = io.BytesIO()
     pil.save(buf, format="JPEG", quality=int(rng.integers(40, 96)))

@@ -1,6 +1,7 @@
 """A third renderer of labelled floor scenes, on Blender's Cycles path tracer, to measure navcam's
 models on images that neither navcam's simulator nor `altrender.py` made (dev only; never run in
-CI, never used for training).
+CI; the committed segmenters never trained on its frames: stop 32's candidates that did, on
+other seeds than the test sets', were not kept, see `models/README.md`).
 
     apt-get install blender        # Debian's 3.4; Cycles on the CPU, no GPU needed
     python -m models.train.blendrender --out /work/data/blend-v1 --n 400 --seed 1
@@ -16,7 +17,13 @@ sample at the pixel centre). The first half then applies `altrender.camera_effec
 white balance, vignetting, blur, noise, JPEG) and writes navcam's class-folder layout
 (`DIR/{Left,Straight,Right,Blocked}/NNNN.left.png` + `NNNN.floor.png`, `labels.jsonl`), which
 `navcam eval --data DIR --pipeline P` and `navcam segment --truth` read as they read
-`navcam sim dataset`'s. There is no right image.
+`navcam sim dataset`'s. With `--stereo` each pose is also rendered from the right camera,
+`BASELINE` (50 mm) to the left camera's right with the same orientation (a rectified pair, as
+navcam's rig), and written as `NNNN.right.png` with the same camera settings as the left (its
+own sensor noise and its own auto exposure): the stereo pipelines (`agent`, `disp-jet`,
+`disp-gray`, `branched`) can then be scored too. Run again on an existing set with `--stereo`
+and the same `--n`, `--seed` and `--per-room`, it renders only the right views and leaves the
+left images as they were (byte for byte).
 
 What differs from both other renderers on purpose: global illumination (light bounces between
 walls, soft shadows from one to three ceiling area lights and bright windows), glossy floors
@@ -40,6 +47,7 @@ from pathlib import Path
 W, H = 320, 240
 FX = 271.6260990921743
 CAM_H = 0.95
+BASELINE = 0.05
 PITCH_DEG = 25.0
 LABELS = ("Left", "Straight", "Right", "Blocked")
 
@@ -360,14 +368,15 @@ def blender_exe() -> str | None:
     return shutil.which("blender")
 
 
-def render_job(job: dict, raw: Path, threads: int, samples: int) -> None:
-    """Runs the Blender half on `job`; frames already in `raw` are kept."""
+def render_job(job: dict, raw: Path, threads: int, samples: int, stereo: bool = False) -> None:
+    """Runs the Blender half on `job` (with `stereo`, the right views too); frames already in
+    `raw` are kept."""
     exe = blender_exe()
     if exe is None:
         sys.exit("blendrender: no `blender` on PATH (apt-get install blender)")
     raw.mkdir(parents=True, exist_ok=True)
     path = raw / "job.json"
-    path.write_text(json.dumps(dict(job, raw=str(raw), threads=threads, samples=samples)))
+    path.write_text(json.dumps(dict(job, raw=str(raw), threads=threads, samples=samples, stereo=stereo)))
     cmd = [exe, "-b", "--factory-startup", "--python-exit-code", "1", "-P", str(Path(__file__).resolve()),
            "--", "--job", str(path)]
     r = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
@@ -392,10 +401,14 @@ def finish(records: list[dict], raw: Path, out: Path) -> dict:
             mask = np.asarray(Image.open(raw / f"{i:05d}.mask.png").convert("L")) > 127
             if not mask.any() and r["label"] != "Blocked":
                 continue
-            rng = np.random.default_rng(r.pop("effects_seed"))
-            left = ar.camera_effects(img, rng)
+            seed = r.pop("effects_seed")
+            left = ar.camera_effects(img, np.random.default_rng(seed))
             name = f"{r['label']}/{i:04d}"
             left.save(out / f"{name}.left.png")
+            if (raw / f"{i:05d}.right.png").exists():
+                img_r = np.asarray(Image.open(raw / f"{i:05d}.right.png").convert("RGB"), dtype=np.float64) / 255.0
+                right = ar.camera_effects(img_r, np.random.default_rng(seed), noise_rng=np.random.default_rng([seed, 1]))
+                right.save(out / f"{name}.right.png")
             Image.fromarray(np.where(mask, 255, 0).astype(np.uint8)).save(out / f"{name}.floor.png")
             rec.write(json.dumps(dict(r, left=f"{name}.left.png", floor=f"{name}.floor.png")) + "\n")
             counts[r["label"]] += 1
@@ -410,10 +423,11 @@ def main() -> None:
     ap.add_argument("--per-room", type=int, default=6, help="poses drawn per room")
     ap.add_argument("--samples", type=int, default=48, help="Cycles samples per pixel")
     ap.add_argument("--threads", type=int, default=0, help="Cycles threads (0: all cores)")
+    ap.add_argument("--stereo", action="store_true", help="render the right camera's views too")
     args = ap.parse_args()
     job, records = plan(args.n, args.seed, args.per_room)
     raw = args.out / "raw"
-    render_job(job, raw, args.threads, args.samples)
+    render_job(job, raw, args.threads, args.samples, args.stereo)
     counts = finish(records, raw, args.out)
     print(f"wrote {sum(counts.values())} samples {counts} from {len(job['rooms'])} rooms to {args.out}")
 
@@ -608,7 +622,8 @@ def blender_main(job_path: str) -> None:
     raw = Path(job["raw"])
     for room in job["rooms"]:
         todo = [f for f in room["frames"] if not (raw / f"{f['id']:05d}.mask.png").exists()]
-        if not todo:
+        todo_r = [f for f in room["frames"] if job.get("stereo") and not (raw / f"{f['id']:05d}.right.png").exists()]
+        if not todo and not todo_r:
             continue
         bpy.ops.wm.read_factory_settings(use_empty=True)
         sc = bpy.context.scene
@@ -659,8 +674,12 @@ def blender_main(job_path: str) -> None:
         coll.objects.link(co)
         sc.camera = co
 
-        def shoot(frame, suffix):
+        def shoot(frame, suffix, right=False):
             x, y, yaw = frame["pose"]
+            if right:  # the robot's right: its heading turned by -90 degrees
+                x, y = x + BASELINE * math.sin(yaw), y - BASELINE * math.cos(yaw)
+            # Cycles' sampling pattern differs between the two views, as two sensors' noise does.
+            sc.cycles.seed = 1 if right else 0
             co.location = (x, y, CAM_H)
             co.rotation_euler = (math.radians(90.0 - PITCH_DEG), 0.0, yaw - math.pi / 2)
             sc.render.filepath = str(raw / f"{frame['id']:05d}{suffix}.png")
@@ -669,6 +688,8 @@ def blender_main(job_path: str) -> None:
         _bpy_settings(sc, job["threads"], job["samples"], mask=False, look=room.get("look", "None"))
         for frame in todo:
             shoot(frame, "")
+        for frame in todo_r:
+            shoot(frame, ".right", right=True)
         white, black = _bpy_emission(bpy, 1.0), _bpy_emission(bpy, 0.0)
         for ob in floors:
             ob.data.materials[0] = white

@@ -30,7 +30,9 @@ Off by default, for other renderers and real rooms: `--retexture` repaints the s
 by the mask (the floor's pattern laid through each sample's camera, from `labels.jsonl`),
 `--shadows` casts random soft shadows, `--randconv` passes samples through a random convolution
 (RandConv) after letterboxing. `--data` is repeatable (e.g. the rig's frames and frames of other
-cameras, `navcam sim dataset --camera`).
+cameras, `navcam sim dataset --camera`); `--data DIR@K` draws DIR's frames K times per epoch
+(loaded once; the validation frames are drawn before the repeat, so none is trained on), to give
+a small set weight among large ones.
 
 `--teacher CKPT` (repeatable) distils: the target becomes the truth mixed with the teacher's
 (or the teachers' ensemble's) floor probability on the same augmented frame (`--teacher-weight`).
@@ -104,6 +106,16 @@ def load_pseudo(pairs):
         lab = cv2.imread(str(f), cv2.IMREAD_GRAYSCALE)
         mask.append(np.stack([np.where(lab == 255, 255, 0), np.where(lab == 128, 0, 255)], -1).astype(np.uint8))
     return np.stack(rgb), np.stack(mask)
+
+
+def data_arg(arg: str) -> tuple[Path, int]:
+    """`DIR` or `DIR@K` (K >= 1, the times DIR's frames are drawn per epoch) -> (DIR, K)."""
+    path, sep, k = arg.rpartition("@")
+    if not sep or "/" in k:
+        return Path(arg), 1
+    if not k.isdigit() or int(k) < 1:
+        raise ValueError(f"--data {arg!r}: the repeat after '@' must be a whole number >= 1")
+    return Path(path), int(k)
 
 
 def subsample(n: int, limit: int | None, seed: int) -> list[int]:
@@ -395,13 +407,15 @@ def train(args) -> None:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.time()
-    rgb, mask, cams = [], [], []
-    for d in args.data:
-        pairs = list_samples(Path(d))
+    rgb, mask, cams, reps = [], [], [], []
+    for arg in args.data:
+        d, k = data_arg(arg)
+        pairs = list_samples(d)
         keep = subsample(len(pairs), args.limit, args.seed)
         pairs = [pairs[i] for i in keep]
         r, m = load_all(pairs)
-        c = sample_cameras(Path(d), pairs)
+        c = sample_cameras(d, pairs)
+        reps += [k] * len(r)
         rgb.append(r)
         mask.append(m)
         cams += c
@@ -419,6 +433,9 @@ def train(args) -> None:
     perm = rng.permutation(len(rgb))
     n_val = min(200, len(rgb) // 10)
     val_idx, tr_idx = perm[:n_val], perm[n_val:]
+    tr_idx = np.repeat(tr_idx, np.asarray(reps)[tr_idx])
+    if len(tr_idx) > len(perm) - n_val:
+        print(f"{len(tr_idx)} draws per epoch with the repeats", flush=True)
     model = FloorSegNet(blocks=args.blocks, skip=args.skip, width=args.width)
     if args.init:
         # The network is fully convolutional: weights trained at one input side fine-tune at
@@ -591,7 +608,8 @@ def main() -> None:
     sub = ap.add_subparsers(dest="cmd", required=True)
     t = sub.add_parser("train")
     t.add_argument("--data", required=True, action="append",
-                   help="class folders of `navcam sim dataset` (repeatable; `--limit` applies to each)")
+                   help="class folders of `navcam sim dataset` (repeatable; `--limit` applies to each; "
+                        "DIR@K draws DIR's frames K times per epoch)")
     t.add_argument("--out", default="models/build/segment")
     t.add_argument("--side", type=int, default=128)
     t.add_argument("--blocks", type=int, default=5)

@@ -9,8 +9,18 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .segment import SegEnsemble, _floor_xy, _is_float_node, rand_conv, sample_cameras
+from .segment import SegEnsemble, _floor_xy, _is_float_node, data_arg, rand_conv, sample_cameras
 from .segnet import FloorSegNet
+
+
+class DataArgTest(unittest.TestCase):
+    def test_a_repeat_follows_the_last_at_sign(self):
+        self.assertEqual(data_arg("/work/data/train-p"), (Path("/work/data/train-p"), 1))
+        self.assertEqual(data_arg("/work/data/blend-tr/s101@3"), (Path("/work/data/blend-tr/s101"), 3))
+        self.assertEqual(data_arg("/tmp/a@b/set"), (Path("/tmp/a@b/set"), 1))
+        for bad in ("/d@0", "/d@x", "/d@-2", "/d@"):
+            with self.assertRaises(ValueError, msg=bad):
+                data_arg(bad)
 
 
 class RandConvTest(unittest.TestCase):
