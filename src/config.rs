@@ -55,6 +55,9 @@ pub struct Config {
 pub struct ModelsConfig {
     pub classifier: PathBuf,
     pub segmenter: PathBuf,
+    /// The weights that fuse the classifier's probabilities with the mask's geometry (read
+    /// where `agent.fuse_geometry` is on; their `seg` entry).
+    pub fusion: PathBuf,
 }
 
 impl Default for ModelsConfig {
@@ -62,6 +65,7 @@ impl Default for ModelsConfig {
         ModelsConfig {
             classifier: PathBuf::from("models/classifier_int8.onnx"),
             segmenter: PathBuf::from("models/segment_int8.onnx"),
+            fusion: PathBuf::from(crate::classify::fusion::DEFAULT_FUSION),
         }
     }
 }

@@ -5,6 +5,7 @@
 
 use super::perceive::{FloorSegmenter, MaskSource, PerceiveError, Perceiver};
 use crate::calib::{CalibError, Rectifier, RectifyOptions, StereoCalibration};
+use crate::classify::fusion::{Fusion, FusionError, MaskSource as FusionMasks};
 use crate::classify::{Classifier, ClassifyError};
 use crate::config::Config;
 use crate::decide::Decider;
@@ -31,6 +32,8 @@ pub enum BuildError {
     Segmenter { path: PathBuf, reason: String },
     #[error("agent.mask = \"segmenter\" but the segmenter model {0} does not exist")]
     SegmenterMissing(PathBuf),
+    #[error("agent.fuse_geometry: {0}")]
+    Fusion(#[source] FusionError),
     #[error("{0}")]
     Perceiver(#[from] PerceiveError),
     #[error("decide: {0}")]
@@ -66,6 +69,22 @@ pub fn load_classifier(path: &Path, models: Models) -> Result<Option<Classifier>
             path: path.to_path_buf(),
             source,
         })
+}
+
+/// Loads the fusion weights for the segmenter's masks (`None` if the file is absent and that
+/// is tolerated: the classifier's probabilities are then read as they are).
+pub fn load_fusion(path: &Path, models: Models) -> Result<Option<Fusion>, BuildError> {
+    let path = &crate::nn::locate(path);
+    if !path.exists() && models == Models::IfPresent {
+        log::warn!(
+            "fusion weights {} not found: the classifier is read without the mask's geometry",
+            path.display()
+        );
+        return Ok(None);
+    }
+    Fusion::load(path, FusionMasks::Segmenter)
+        .map(Some)
+        .map_err(BuildError::Fusion)
 }
 
 /// Loads the floor segmenter named by the config, if its file exists.
@@ -146,6 +165,14 @@ pub fn build(
         classifier,
         mask,
     )?;
+    let fusion = match (cfg.agent.fuse_geometry, perceiver.has_classifier()) {
+        (true, true) => Some(load_fusion(&cfg.models.fusion, models)?),
+        _ => None,
+    };
+    let perceiver = match fusion.flatten() {
+        Some(f) => perceiver.with_fusion(f),
+        None => perceiver,
+    };
     let decider = Decider::new(cfg.decide.clone())
         .map_err(BuildError::Decide)?
         .with_rig(perceiver.rig());

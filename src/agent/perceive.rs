@@ -2,13 +2,16 @@
 //!
 //! rectify (calibrated cameras only) -> grey -> stereo (disparity, floor, free space, nearest
 //! obstacle) -> floor mask for the classifier (from the segmenter, from stereo, or both) ->
-//! direction classifier. Every buffer is allocated in [`Perceiver::new`]; the per-frame path
+//! direction classifier (optionally fused with the mask's geometry, [`Perceiver::with_fusion`]).
+//! Every buffer is allocated in [`Perceiver::new`]; the per-frame path
 //! only writes into them (tract's inference is the one measured exception). A failing stage
 //! gives a perception without that part (the decision stage then stops or falls back) and
 //! the error is kept for the log, so a bad model or a broken frame never leaves the robot
 //! moving on stale information.
 
 use crate::calib::Rectifier;
+use crate::classify::fusion::Fusion;
+use crate::classify::geometry::{GeometryParams, MaskGeometry};
 use crate::classify::{Classifier, Probabilities};
 use crate::decide::{Perception, StereoView};
 use crate::image::{FloatMap, Gray, Rgb, halve, rgb_to_gray};
@@ -98,6 +101,8 @@ pub struct Perceiver {
     stereo: StereoPipeline,
     segmenter: Option<Box<dyn FloorSegmenter>>,
     classifier: Option<Classifier>,
+    /// The classifier's probabilities fused with the free distances of its mask.
+    fusion: Option<(Fusion, MaskGeometry)>,
     mask_source: MaskSource,
     max_disp: usize,
     /// Stereo runs at 1/`stereo_scale` of the frame size (1 or 2).
@@ -116,6 +121,8 @@ pub struct Perceiver {
     boundary: BoundaryFinder,
     // Last frame's results.
     probs: Option<Probabilities>,
+    /// The classifier's own probabilities, where `fusion` replaced them in `probs`.
+    net_probs: Option<Probabilities>,
     stereo_view: Option<StereoView>,
     matched_fraction: f32,
     timings: StageTimings,
@@ -207,6 +214,7 @@ impl Perceiver {
             stereo,
             segmenter,
             classifier,
+            fusion: None,
             mask_source,
             max_disp,
             stereo_scale,
@@ -223,6 +231,7 @@ impl Perceiver {
             mask: Gray::new(w, h),
             boundary: BoundaryFinder::new(rig, MemoryParams::default()),
             probs: None,
+            net_probs: None,
             stereo_view: None,
             matched_fraction: 0.0,
             timings: StageTimings::default(),
@@ -230,8 +239,23 @@ impl Perceiver {
         })
     }
 
+    /// Fuses the classifier's probabilities with the free distances its mask shows (the
+    /// geometry of [`MaskGeometry`] on this rig) through `fusion`, as `navcam eval --pipeline
+    /// seg-fused` does: the decision stage then reads the fused probabilities. The geometry is
+    /// planned here, for the rig's frame size.
+    pub fn with_fusion(mut self, fusion: Fusion) -> Perceiver {
+        let geometry = MaskGeometry::new(&self.rig, GeometryParams::default());
+        self.fusion = Some((fusion, geometry));
+        self
+    }
+
     pub fn rig(&self) -> &Rig {
         &self.rig
+    }
+
+    /// Whether the classifier's probabilities are fused with the mask's geometry.
+    pub fn has_fusion(&self) -> bool {
+        self.fusion.is_some()
     }
 
     /// 1 (stereo at the frame size) or 2 (at half of it).
@@ -269,6 +293,7 @@ impl Perceiver {
         self.errors.clear();
         self.timings = StageTimings::default();
         self.probs = None;
+        self.net_probs = None;
         self.stereo_view = None;
 
         // Rectify.
@@ -393,7 +418,16 @@ impl Perceiver {
         if have_mask {
             if let Some(c) = self.classifier.as_mut() {
                 match c.classify(&self.mask) {
-                    Ok(p) if p.iter().all(|v| v.is_finite()) => self.probs = Some(p),
+                    Ok(p) if p.iter().all(|v| v.is_finite()) => {
+                        self.probs = Some(match self.fusion.as_mut() {
+                            Some((fusion, geometry)) => {
+                                let (label, free) = geometry.classify(&self.mask);
+                                self.net_probs = Some(p);
+                                fusion.fuse(&p, &free, label)
+                            }
+                            None => p,
+                        });
+                    }
                     Ok(_) => self.note(PerceiveError::Classify("non-finite output".into())),
                     Err(e) => self.note(PerceiveError::Classify(e.to_string())),
                 }
@@ -441,9 +475,14 @@ impl Perceiver {
     pub fn left_gray(&self) -> &Gray {
         &self.gray.0
     }
-    /// Classifier probabilities of the last frame.
+    /// The probabilities the decision stage read in the last frame: the classifier's, or
+    /// with [`Perceiver::with_fusion`] the fused ones.
     pub fn probs(&self) -> Option<Probabilities> {
         self.probs
+    }
+    /// The classifier's own probabilities of the last frame (before any fusion).
+    pub fn network_probs(&self) -> Option<Probabilities> {
+        self.net_probs.or(self.probs)
     }
     /// Stereo summary of the last frame (when usable).
     pub fn stereo_view(&self) -> Option<StereoView> {

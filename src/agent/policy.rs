@@ -118,12 +118,19 @@ impl Pipeline for AgentPipeline {
     }
     fn explain(&self) -> Option<String> {
         let d = self.last?;
-        let probs = self.perceiver.probs().map_or(String::new(), |p| {
+        let text = |name: &str, p: Probabilities| {
             format!(
-                " [classifier L {:.2} S {:.2} R {:.2} B {:.2}]",
+                " [{name} L {:.2} S {:.2} R {:.2} B {:.2}]",
                 p[0], p[1], p[2], p[3]
             )
-        });
+        };
+        let mut probs = self
+            .perceiver
+            .network_probs()
+            .map_or(String::new(), |p| text("classifier", p));
+        if let (true, Some(p)) = (self.perceiver.has_fusion(), self.perceiver.probs()) {
+            probs += &text("fused", p);
+        }
         Some(format!("{:?}: {}{probs}", d.action, d.reason))
     }
     fn predict(&mut self, sample: &Sample) -> Result<Probabilities, EvalError> {

@@ -21,6 +21,9 @@ pub struct AgentSection {
     pub source: String,
     /// Classifier input: `segmenter`, `stereo` or `fused`.
     pub mask: MaskSource,
+    /// Fuse the classifier's probabilities with the free distances its mask shows, through
+    /// the weights `[models] fusion` (what `navcam eval --pipeline seg-fused` scores).
+    pub fuse_geometry: bool,
     /// OpenCV calibration of the camera pair (YAML); absent = frames are already rectified.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub calibration: Option<PathBuf>,
@@ -44,6 +47,7 @@ impl Default for AgentSection {
             mode: Mode::Step,
             source: "v4l".into(),
             mask: MaskSource::Segmenter,
+            fuse_geometry: false,
             calibration: None,
             mount_height_m: 0.95,
             mount_pitch_deg: 25.0,
