@@ -106,6 +106,17 @@ fn without_the_option_the_classifier_is_read_as_it_is() {
     assert_eq!(out.probs, p.network_probs());
 }
 
+/// The error and its sources, as the binary prints them.
+fn chain(e: &dyn std::error::Error) -> String {
+    let mut text = e.to_string();
+    let mut source = e.source();
+    while let Some(s) = source {
+        text += &format!(": {s}");
+        source = s.source();
+    }
+    text
+}
+
 #[test]
 fn missing_or_broken_weights_are_errors_naming_the_file() {
     let (_, rig) = walk(1);
@@ -119,7 +130,7 @@ fn missing_or_broken_weights_are_errors_naming_the_file() {
     let broken = tmp.path().join("broken.json");
     std::fs::write(&broken, "{\"seg\": {\"weights\": [[1.0]], \"bias\": [0]}}").unwrap();
     let e = perceiver(&broken, &rig).err().expect("a wrong shape fails");
-    let text = format!("{e}: {}", std::error::Error::source(&e).unwrap());
+    let text = chain(&e);
     assert!(
         text.contains("broken.json") && text.contains("rows"),
         "{text}"
@@ -130,7 +141,7 @@ fn missing_or_broken_weights_are_errors_naming_the_file() {
     let e = perceiver(&no_entry, &rig)
         .err()
         .expect("no seg entry fails");
-    let text = format!("{e}: {}", std::error::Error::source(&e).unwrap());
+    let text = chain(&e);
     assert!(text.contains("\"seg\""), "{text}");
 
     // Tools that tolerate missing models run without the fusion.

@@ -32,8 +32,9 @@ pub enum BuildError {
     Segmenter { path: PathBuf, reason: String },
     #[error("agent.mask = \"segmenter\" but the segmenter model {0} does not exist")]
     SegmenterMissing(PathBuf),
-    #[error("agent.fuse_geometry: {0}")]
-    Fusion(#[source] FusionError),
+    /// `agent.fuse_geometry`'s weights (the error names the file).
+    #[error(transparent)]
+    Fusion(#[from] FusionError),
     #[error("{0}")]
     Perceiver(#[from] PerceiveError),
     #[error("decide: {0}")]
@@ -82,9 +83,7 @@ pub fn load_fusion(path: &Path, models: Models) -> Result<Option<Fusion>, BuildE
         );
         return Ok(None);
     }
-    Fusion::load(path, FusionMasks::Segmenter)
-        .map(Some)
-        .map_err(BuildError::Fusion)
+    Ok(Some(Fusion::load(path, FusionMasks::Segmenter)?))
 }
 
 /// Loads the floor segmenter named by the config, if its file exists.
@@ -165,14 +164,12 @@ pub fn build(
         classifier,
         mask,
     )?;
-    let fusion = match (cfg.agent.fuse_geometry, perceiver.has_classifier()) {
-        (true, true) => Some(load_fusion(&cfg.models.fusion, models)?),
-        _ => None,
-    };
-    let perceiver = match fusion.flatten() {
-        Some(f) => perceiver.with_fusion(f),
-        None => perceiver,
-    };
+    let mut perceiver = perceiver;
+    if cfg.agent.fuse_geometry && perceiver.has_classifier() {
+        if let Some(f) = load_fusion(&cfg.models.fusion, models)? {
+            perceiver = perceiver.with_fusion(f);
+        }
+    }
     let decider = Decider::new(cfg.decide.clone())
         .map_err(BuildError::Decide)?
         .with_rig(perceiver.rig());

@@ -121,7 +121,7 @@ pub struct Perceiver {
     boundary: BoundaryFinder,
     // Last frame's results.
     probs: Option<Probabilities>,
-    /// The classifier's own probabilities, where `fusion` replaced them in `probs`.
+    /// The classifier's own probabilities (`probs` unless `fusion` replaced them there).
     net_probs: Option<Probabilities>,
     stereo_view: Option<StereoView>,
     matched_fraction: f32,
@@ -419,10 +419,10 @@ impl Perceiver {
             if let Some(c) = self.classifier.as_mut() {
                 match c.classify(&self.mask) {
                     Ok(p) if p.iter().all(|v| v.is_finite()) => {
+                        self.net_probs = Some(p);
                         self.probs = Some(match self.fusion.as_mut() {
                             Some((fusion, geometry)) => {
                                 let (label, free) = geometry.classify(&self.mask);
-                                self.net_probs = Some(p);
                                 fusion.fuse(&p, &free, label)
                             }
                             None => p,
@@ -482,7 +482,7 @@ impl Perceiver {
     }
     /// The classifier's own probabilities of the last frame (before any fusion).
     pub fn network_probs(&self) -> Option<Probabilities> {
-        self.net_probs.or(self.probs)
+        self.net_probs
     }
     /// Stereo summary of the last frame (when usable).
     pub fn stereo_view(&self) -> Option<StereoView> {
