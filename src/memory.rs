@@ -44,7 +44,16 @@
 //! matched point of its bottom rows, less 0.1-0.15 m, clamped between this foot and the visible
 //! floor): 22 such stops were left, agent accuracy on test-v2 rose from 81.80 % to 82.35 /
 //! 82.40 % (two variants), but closed loop (seeds 1000 / 7000 / 31337 / 4242, 50 worlds each)
-//! gave 9 collisions in 3,096-3,111 m against 5 in 2,943 m, so it was not kept. Points farther
+//! gave 9 collisions in 3,096-3,111 m against 5 in 2,943 m, so it was not kept. Stop 34 tried
+//! letting the memory explain a hidden foot: where a remembered foot lay on the column's ground
+//! line (within 5 cm) nearer than the floor the column could show, (A) no hidden foot was
+//! stored, or (B) it was stored 0.25 m nearer than that remembered foot when that was farther
+//! than the default placement. The same four closed-loop runs: A 3,065 m with 5 collisions, B
+//! 2,944 m with 7. Three of those collisions (A: seed 4242 world 20; B: seed 4242 worlds 38 and
+//! 44) came right after a frame whose explained feet let through a step that the default
+//! placement would have stopped: the obstacle reached nearer than its foot as seen from
+//! farther away (a corner, an overhang), inside the corridor's 6 cm margin beyond Pepper's
+//! footprint. Not kept. Points farther
 //! than `radius_m` from the robot are forgotten (dead reckoning drifts). Everything is
 //! fixed-size: nothing is allocated per frame.
 
