@@ -1,5 +1,5 @@
 //! Reading and writing images at the edges of the pipeline: PNG and JPEG through the `image`
-//! crate, and Middlebury PFM for disparity maps.
+//! crate (read turned as their EXIF orientation says), and Middlebury PFM for disparity maps.
 //!
 //! PFM conventions follow the Middlebury 2014 benchmark: a `Pf` header (one channel), width and
 //! height, a scale whose sign gives the byte order (negative = little endian), then rows of
@@ -43,17 +43,26 @@ fn decode(path: &Path) -> Result<image::DynamicImage, ImageIoError> {
     })
 }
 
-/// Decodes PNG or JPEG bytes (format sniffed from the content).
+/// Decodes PNG or JPEG bytes (format sniffed from the content), turned as its EXIF orientation
+/// says, so that a photograph is read as it is shown: a phone held upright stores its sensor's
+/// landscape frame and a "rotate 90" tag, and a mask drawn over the shown photograph has the
+/// shown size. Unreadable EXIF is ignored (the pixels as stored).
 pub fn decode_bytes(bytes: &[u8]) -> Result<image::DynamicImage, String> {
-    let reader = image::ImageReader::new(std::io::Cursor::new(bytes))
+    use image::ImageDecoder;
+    let mut reader = image::ImageReader::new(std::io::Cursor::new(bytes))
         .with_guessed_format()
         .map_err(|e| e.to_string())?;
     let mut limits = image::Limits::default();
     limits.max_image_width = Some(MAX_SIDE as u32);
     limits.max_image_height = Some(MAX_SIDE as u32);
-    let mut reader = reader;
     reader.limits(limits);
-    reader.decode().map_err(|e| e.to_string())
+    let mut decoder = reader.into_decoder().map_err(|e| e.to_string())?;
+    let orientation = decoder
+        .orientation()
+        .unwrap_or(image::metadata::Orientation::NoTransforms);
+    let mut img = image::DynamicImage::from_decoder(decoder).map_err(|e| e.to_string())?;
+    img.apply_orientation(orientation);
+    Ok(img)
 }
 
 /// Reads a PNG or JPEG file as RGB (grey files are expanded).
@@ -284,6 +293,72 @@ mod tests {
         black.set(3, 3, 1);
         assert!(!scale_index_mask(&mut black));
         assert_eq!(black.get(3, 3), 1);
+    }
+
+    /// A `w` x `h` JPEG, red on its left half and blue on its right, with an EXIF chunk that
+    /// holds only an orientation tag (`None`: no EXIF).
+    pub(crate) fn jpeg_with_orientation(w: u32, h: u32, orientation: Option<u16>) -> Vec<u8> {
+        use image::ImageEncoder;
+        let mut px = Vec::new();
+        for _ in 0..h {
+            for x in 0..w {
+                px.extend_from_slice(if x < w / 2 {
+                    &[220, 20, 20]
+                } else {
+                    &[20, 20, 220]
+                });
+            }
+        }
+        let mut out = Vec::new();
+        let mut enc = image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, 95);
+        if let Some(o) = orientation {
+            // TIFF header (big endian), one IFD entry: tag 0x0112 SHORT x1 = o, no next IFD.
+            let mut exif = b"MM\0*\0\0\0\x08\0\x01\x01\x12\0\x03\0\0\0\x01".to_vec();
+            exif.extend_from_slice(&o.to_be_bytes());
+            exif.extend_from_slice(&[0, 0, 0, 0, 0, 0]);
+            enc.set_exif_metadata(exif).unwrap();
+        }
+        enc.write_image(&px, w, h, image::ExtendedColorType::Rgb8)
+            .unwrap();
+        out
+    }
+
+    #[test]
+    fn photographs_are_read_turned_as_their_exif_orientation_says() {
+        let dir = tempfile::tempdir().unwrap();
+        let red = |p: [u8; 3]| p[0] > 150 && p[2] < 100;
+        let blue = |p: [u8; 3]| p[2] > 150 && p[0] < 100;
+        // No tag, and tag 1 (as stored): 40 x 20, red left, blue right.
+        for o in [None, Some(1)] {
+            let path = dir.path().join("flat.jpg");
+            std::fs::write(&path, jpeg_with_orientation(40, 20, o)).unwrap();
+            let img = read_rgb(&path).unwrap();
+            assert_eq!(img.size(), (40, 20), "{o:?}");
+            assert!(red(img.get(5, 10)) && blue(img.get(35, 10)), "{o:?}");
+        }
+        // 6: shown turned 90 degrees clockwise, so the stored left half is on top.
+        let path = dir.path().join("upright.jpg");
+        std::fs::write(&path, jpeg_with_orientation(40, 20, Some(6))).unwrap();
+        let img = read_rgb(&path).unwrap();
+        assert_eq!(img.size(), (20, 40));
+        assert!(red(img.get(10, 5)) && blue(img.get(10, 35)));
+        let grey = read_gray(&path).unwrap();
+        assert_eq!(grey.size(), (20, 40));
+        // 8: turned counter-clockwise: the left half at the bottom.
+        std::fs::write(&path, jpeg_with_orientation(40, 20, Some(8))).unwrap();
+        let img = read_rgb(&path).unwrap();
+        assert_eq!(img.size(), (20, 40));
+        assert!(blue(img.get(10, 5)) && red(img.get(10, 35)));
+        // 3: upside down: left and right swap.
+        std::fs::write(&path, jpeg_with_orientation(40, 20, Some(3))).unwrap();
+        let img = read_rgb(&path).unwrap();
+        assert_eq!(img.size(), (40, 20));
+        assert!(blue(img.get(5, 10)) && red(img.get(35, 10)));
+        // A bad orientation value is ignored: the pixels as stored.
+        std::fs::write(&path, jpeg_with_orientation(40, 20, Some(99))).unwrap();
+        let img = read_rgb(&path).unwrap();
+        assert_eq!(img.size(), (40, 20));
+        assert!(red(img.get(5, 10)));
     }
 
     #[test]

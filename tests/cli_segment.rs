@@ -2,7 +2,8 @@
 //! (tests/data/segment, see tests/data/README.md): masks are written at each image's size, the
 //! IoU against ground truth is reported, a missing model fails with a message naming it, the
 //! default and the stop 24 models find the floor of a real photograph (Middlebury
-//! "Motorcycle"), and the default marks little floor in real photographs that show none.
+//! "Motorcycle"), also stored upright with an EXIF orientation tag, and the default marks little
+//! floor in real photographs that show none.
 
 mod common;
 
@@ -351,5 +352,58 @@ fn the_default_model_marks_little_floor_where_a_real_photograph_shows_none() {
     assert!(
         mean < 0.10 && worst < 0.20,
         "floor shares {shares:.3?} of photographs with no floor: mean {mean:.3}, worst {worst:.3}"
+    );
+}
+
+/// A phone held upright stores its sensor's landscape frame with an EXIF "rotate 90" tag. The
+/// real garage photograph stored that way (turned a quarter counter-clockwise, JPEG, tag 6) is
+/// segmented as shown: its mask has the shown size, scores against the shown ground truth, and
+/// finds the floor as the PNG does.
+#[test]
+fn segment_reads_a_photograph_turned_as_its_exif_orientation_says() {
+    use image::ImageEncoder;
+    let dir = tempfile::tempdir().unwrap();
+    let photo = data("middlebury-motorcycle/motorcycle_left.png");
+    let truth = data("middlebury-motorcycle/floor_from_disp.png");
+    let shown = navcam::imageio::read_rgb(&photo).unwrap();
+    let (w, h) = shown.size();
+    // Stored S (h x w) such that S turned 90 degrees clockwise is the shown image.
+    let mut stored = Vec::with_capacity(w * h * 3);
+    for y in 0..w {
+        for x in 0..h {
+            stored.extend_from_slice(&shown.get(w - 1 - y, x));
+        }
+    }
+    let mut jpeg = Vec::new();
+    let mut enc = image::codecs::jpeg::JpegEncoder::new_with_quality(&mut jpeg, 95);
+    // TIFF header (big endian), one IFD entry: orientation (0x0112), SHORT x1 = 6.
+    let mut exif = b"MM\0*\0\0\0\x08\0\x01\x01\x12\0\x03\0\0\0\x01\0\x06".to_vec();
+    exif.extend_from_slice(&[0, 0, 0, 0, 0, 0]);
+    enc.set_exif_metadata(exif).unwrap();
+    enc.write_image(&stored, h as u32, w as u32, image::ExtendedColorType::Rgb8)
+        .unwrap();
+    let upright = dir.path().join("upright.jpg");
+    std::fs::write(&upright, jpeg).unwrap();
+
+    let iou_of = |img: &std::path::Path| {
+        let mut cmd = common::navcam();
+        cmd.args(["segment", "--json", "--out"])
+            .arg(dir.path())
+            .arg(img)
+            .arg("--truth")
+            .arg(&truth);
+        let v: serde_json::Value =
+            serde_json::from_str(common::stdout_of(&mut cmd).trim()).unwrap();
+        v["iou"].as_f64().expect("iou reported")
+    };
+    let png = iou_of(&photo);
+    let turned = iou_of(&upright);
+    eprintln!("garage floor IoU: PNG {png:.3}, upright JPEG with EXIF orientation {turned:.3}");
+    let mask = read_gray(&dir.path().join("upright.mask.png")).unwrap();
+    assert_eq!(mask.size(), (w, h));
+    assert!(turned > 0.5, "IoU {turned:.3}");
+    assert!(
+        (turned - png).abs() < 0.05,
+        "PNG {png:.3}, JPEG {turned:.3}"
     );
 }
