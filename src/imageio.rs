@@ -55,8 +55,13 @@ pub fn decode_bytes(bytes: &[u8]) -> Result<image::DynamicImage, String> {
     let mut limits = image::Limits::default();
     limits.max_image_width = Some(MAX_SIDE as u32);
     limits.max_image_height = Some(MAX_SIDE as u32);
+    // The decoded buffer must fit the allocation limit, as `ImageReader::decode` checks.
+    let mut budget = limits.clone();
     reader.limits(limits);
     let mut decoder = reader.into_decoder().map_err(|e| e.to_string())?;
+    budget
+        .reserve(decoder.total_bytes())
+        .map_err(|e| e.to_string())?;
     let orientation = decoder
         .orientation()
         .unwrap_or(image::metadata::Orientation::NoTransforms);
@@ -359,6 +364,20 @@ mod tests {
         let img = read_rgb(&path).unwrap();
         assert_eq!(img.size(), (40, 20));
         assert!(red(img.get(5, 10)));
+    }
+
+    #[test]
+    fn an_image_too_big_to_decode_is_refused_before_its_buffer_is_allocated() {
+        // A JPEG whose header claims 16,000 x 16,000 pixels (768 MB of RGB): within the side
+        // limit, over the allocation limit.
+        let mut jpeg = jpeg_with_orientation(16, 8, Some(6));
+        let sof = jpeg
+            .windows(2)
+            .position(|w| w == [0xFF, 0xC0])
+            .expect("SOF0");
+        jpeg[sof + 5..sof + 9].copy_from_slice(&[0x3E, 0x80, 0x3E, 0x80]);
+        let err = decode_bytes(&jpeg).unwrap_err();
+        assert!(err.to_lowercase().contains("limit"), "{err}");
     }
 
     #[test]
