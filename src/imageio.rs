@@ -302,7 +302,7 @@ mod tests {
 
     /// A `w` x `h` JPEG, red on its left half and blue on its right, with an EXIF chunk that
     /// holds only an orientation tag (`None`: no EXIF).
-    pub(crate) fn jpeg_with_orientation(w: u32, h: u32, orientation: Option<u16>) -> Vec<u8> {
+    fn jpeg_with_orientation(w: u32, h: u32, orientation: Option<u16>) -> Vec<u8> {
         use image::ImageEncoder;
         let mut px = Vec::new();
         for _ in 0..h {

@@ -106,15 +106,9 @@ fn without_the_option_the_classifier_is_read_as_it_is() {
     assert_eq!(out.probs, p.network_probs());
 }
 
-/// The error and its sources, as the binary prints them.
-fn chain(e: &dyn std::error::Error) -> String {
-    let mut text = e.to_string();
-    let mut source = e.source();
-    while let Some(s) = source {
-        text += &format!(": {s}");
-        source = s.source();
-    }
-    text
+/// The error and its sources, as the binary prints them (anyhow's alternate form).
+fn chain(e: impl std::error::Error + Send + Sync + 'static) -> String {
+    format!("{:#}", anyhow::Error::new(e))
 }
 
 #[test]
@@ -130,7 +124,7 @@ fn missing_or_broken_weights_are_errors_naming_the_file() {
     let broken = tmp.path().join("broken.json");
     std::fs::write(&broken, "{\"seg\": {\"weights\": [[1.0]], \"bias\": [0]}}").unwrap();
     let e = perceiver(&broken, &rig).err().expect("a wrong shape fails");
-    let text = chain(&e);
+    let text = chain(e);
     assert!(
         text.contains("broken.json") && text.contains("rows"),
         "{text}"
@@ -141,7 +135,7 @@ fn missing_or_broken_weights_are_errors_naming_the_file() {
     let e = perceiver(&no_entry, &rig)
         .err()
         .expect("no seg entry fails");
-    let text = chain(&e);
+    let text = chain(e);
     assert!(text.contains("\"seg\""), "{text}");
 
     // Tools that tolerate missing models run without the fusion.
