@@ -8,8 +8,10 @@
 //!    safety stop; a collision in the simulator): the next `escape_turns` decisions turn in
 //!    place by 30 degrees, away from what the cameras cannot see (it stands in the blind zone
 //!    at the robot's feet).
-//! 2. **Obstacle in the path**: stereo sees an obstacle closer than `stop_distance_m` in the
-//!    straight-ahead corridor: Stop, then turn in place towards the freest heading.
+//! 2. **Obstacle in the path**: stereo, the obstacle memory or the robot's own front range
+//!    reading ([`crate::range`], sent with each move's acknowledgement) has an obstacle closer
+//!    than `stop_distance_m` in the straight-ahead corridor: Stop, then turn in place towards
+//!    the freest heading.
 //! 3. **Blocked**: the classifier's Blocked probability exceeds `blocked_prob` or is the largest
 //!    of the four (current frame, not smoothed), or stereo sees every heading closer than `stop_distance_m`: Stop, then turn.
 //! 4. **Low confidence**: the smoothed winning probability is below `stop_confidence`: Stop.
@@ -24,6 +26,7 @@
 
 use crate::memory::{FloorBoundary, MemoryParams, ObstacleMemory};
 use crate::nav::{FREE_CAP_M, FreeSpace, HEADINGS_DEG, Label, MoveCmd, best_turn};
+use crate::range::Fan;
 use crate::rig::Rig;
 use serde::{Deserialize, Serialize};
 use std::fmt;
@@ -73,6 +76,15 @@ pub struct DecideConfig {
     /// With `memory`: obstacles that stereo saw nearer than this are remembered too, metres
     /// (0 = only the floor mask's; [`ObstacleMemory::observe_stereo`]).
     pub memory_stereo_m: f32,
+    /// Use the robot's own front range reading when it reports one with a move's
+    /// acknowledgement ([`crate::range`]): it caps each heading's free distance (default true;
+    /// a robot that reports none leaves the decisions as without it).
+    pub front_range: bool,
+    /// With `front_range`: also drop the hidden feet the reading sees through
+    /// ([`ObstacleMemory::rule_out_hidden`]). Default false: the fan is low and passes under
+    /// seats and table tops, which also cover the bottom of the view (stop 35: 3,261 m with 9
+    /// collisions against 3,082 m with 4 without it; [`crate::range`]).
+    pub front_range_clears_hidden: bool,
 }
 
 impl Default for DecideConfig {
@@ -92,6 +104,8 @@ impl Default for DecideConfig {
             look_after_turn_deg: 20,
             memory: true,
             memory_stereo_m: 1.2,
+            front_range: true,
+            front_range_clears_hidden: false,
         }
     }
 }
@@ -368,6 +382,9 @@ pub struct Decider {
     /// Obstacles seen in the floor mask and by stereo, in the odometry frame (`cfg.memory` with
     /// a rig).
     memory: Option<ObstacleMemory>,
+    /// The robot's front range reading at the current pose (free distance per heading, metres
+    /// from its centre), until the next move ([`Decider::note_front_range`]).
+    front: Option<FreeSpace>,
 }
 
 /// Failed-move positions remembered.
@@ -392,6 +409,7 @@ impl Decider {
             bumps: heapless::Deque::new(),
             turning: None,
             memory: None,
+            front: None,
         })
     }
 
@@ -433,6 +451,7 @@ impl Decider {
         self.odo = (0.0, 0.0, 0.0);
         self.bumps.clear();
         self.turning = None;
+        self.front = None;
         if let Some(m) = &mut self.memory {
             m.clear();
         }
@@ -440,6 +459,7 @@ impl Decider {
 
     /// The robot finished `cmd`, walking `travelled_m` (dead reckoning for the bump memory).
     pub fn note_move_done(&mut self, cmd: MoveCmd, travelled_m: f32) {
+        self.front = None;
         let (x, y, yaw) = &mut self.odo;
         *yaw += (cmd.turn_deg as f32).to_radians();
         *x += yaw.cos() * travelled_m;
@@ -460,6 +480,17 @@ impl Decider {
         self.reset();
         self.escape = self.cfg.escape_turns;
         self.escape_dir = None;
+    }
+
+    /// The robot's front range reading ([`crate::range`]) at the pose its last move ended in:
+    /// each heading's free distance from its centre to the nearest hit, metres (`None`: no
+    /// reading). It holds until the next [`Decider::note_move_done`] /
+    /// [`Decider::note_move_failed`]. Ignored when `cfg.front_range` is off; a reading with a
+    /// value that is not finite or negative counts as none.
+    pub fn note_front_range(&mut self, reading: Option<FreeSpace>) {
+        self.front = reading
+            .filter(|r| r.iter().all(|f| f.is_finite() && *f >= 0.0))
+            .filter(|_| self.cfg.front_range);
     }
 
     /// The nearest remembered bump within reach of a step of `m` (distance ahead, and on
@@ -483,8 +514,9 @@ impl Decider {
 
     /// Decides for one frame.
     pub fn decide(&mut self, p: &Perception) -> Decision {
+        let fan = Fan::PEPPER;
         let merged;
-        let p = match &mut self.memory {
+        let mut known = match &mut self.memory {
             Some(mem) => {
                 if let Some(b) = &p.boundary {
                     mem.observe(self.odo, b);
@@ -492,7 +524,25 @@ impl Decider {
                         mem.observe_stereo(self.odo, &st.free);
                     }
                 }
-                merged = with_memory(p, mem.free_space(self.odo));
+                if let (Some(r), true) = (&self.front, self.cfg.front_range_clears_hidden) {
+                    mem.rule_out_hidden(self.odo, &fan, r);
+                }
+                Some(mem.free_space(self.odo))
+            }
+            None => None,
+        };
+        // Each heading's free distance is at most the range reading's (its nearest hit).
+        if let Some(r) = &self.front {
+            for (h, &f) in r.iter().enumerate() {
+                if f < fan.max_reading_m() {
+                    let k = known.get_or_insert([FREE_CAP_M as f32; 7]);
+                    k[h] = k[h].min(f);
+                }
+            }
+        }
+        let p = match known {
+            Some(k) => {
+                merged = with_memory(p, k);
                 &merged
             }
             None => p,
@@ -750,9 +800,10 @@ impl Decider {
     }
 }
 
-/// `p` with the obstacle memory's free distances `mem` merged into the stereo view: each
-/// heading keeps the shorter, and the nearest obstacle in the path is the nearer of the two.
-/// Without stereo the memory stands alone (it vouches for no floor: `seen_free` is 0).
+/// `p` with the obstacle memory's free distances `mem` (and the robot's front range reading,
+/// merged into its straight heading) merged into the stereo view: each heading keeps the
+/// shorter, and the nearest obstacle in the path is the nearer of the two. Without stereo
+/// the memory stands alone (it vouches for no floor: `seen_free` is 0).
 fn with_memory(p: &Perception, mem: FreeSpace) -> Perception {
     let cap = FREE_CAP_M as f32;
     let mem_nearest = (mem[3] < cap).then_some(mem[3]);
@@ -929,6 +980,121 @@ mod tests {
         assert!(!dec.memory().unwrap().points().is_empty());
         dec.restart();
         assert!(dec.memory().unwrap().points().is_empty());
+    }
+
+    #[test]
+    fn the_robots_front_range_stops_for_what_the_cameras_miss_until_the_next_move() {
+        let rig = Rig::default();
+        // The cameras see a free way straight ahead; the robot's front laser has something
+        // 0.42 m ahead (a low box in the blind zone).
+        let clear = Perception {
+            probs: probs(0.02, 0.95, 0.02, 0.01),
+            stereo: stereo([2.0; 7]),
+            boundary: None,
+        };
+        let only_probs = Perception {
+            stereo: None,
+            ..clear
+        };
+        for (name, p) in [("stereo", clear), ("classifier only", only_probs)] {
+            let mut dec = decider().with_rig(&rig);
+            dec.note_front_range(Some(Fan::PEPPER.reading([(0.42, 0.1)])));
+            let d = dec.decide(&p);
+            assert!(
+                matches!(d.reason, Reason::ObstacleAhead { distance_m } if (distance_m - 0.42).abs() < 1e-6)
+                    && d.is_stop(),
+                "{name}: {d:?}"
+            );
+            // The reading belongs to the pose it was taken at: after a turn it is gone.
+            dec.note_move_done(MoveCmd::new(30, 0).unwrap(), 0.0);
+            let d = dec.decide(&p);
+            assert!(!d.is_stop(), "{name}: {d:?}");
+        }
+        // 0.7 m ahead on the right of the path, inside the stop distance plus the clearance:
+        // the robot takes a heading clear of it rather than the straight step.
+        let mut dec = decider().with_rig(&rig);
+        dec.note_front_range(Some(Fan::PEPPER.reading([(0.7, -0.25)])));
+        let d = dec.decide(&clear);
+        let Action::Move(m) = d.action else {
+            panic!("{d:?}")
+        };
+        assert!(m.turn_deg > 0, "{d:?}");
+        // The fan's maximum means nothing hit: no change.
+        dec.restart();
+        dec.note_front_range(Some(Fan::PEPPER.reading([])));
+        let d = dec.decide(&clear);
+        assert_eq!(
+            d.action,
+            Action::Move(MoveCmd::new(0, 400).unwrap()),
+            "{d:?}"
+        );
+        // Switched off, or not a number: ignored.
+        let mut off = Decider::new(DecideConfig {
+            front_range: false,
+            ..DecideConfig::default()
+        })
+        .unwrap()
+        .with_rig(&rig);
+        off.note_front_range(Some(Fan::PEPPER.reading([(0.42, 0.1)])));
+        assert!(!off.decide(&clear).is_stop());
+        dec.restart();
+        dec.note_front_range(Some([f32::NAN; 7]));
+        assert!(!dec.decide(&clear).is_stop());
+    }
+
+    #[test]
+    fn a_front_range_reading_rules_out_the_hidden_feet_it_sees_through() {
+        use crate::memory::{BoundaryFinder, test_mask};
+        let rig = Rig::default();
+        let finder = BoundaryFinder::new(&rig, MemoryParams::default());
+        // Something low covers the bottom rows of the middle columns: the mask cannot tell how
+        // near it stands, so its foot is assumed 0.45 m nearer than the nearest visible floor.
+        let covered = finder.find(&test_mask(&rig, |x, y| x < 0.95 && y.abs() < 0.15));
+        let p = Perception {
+            probs: probs(0.02, 0.95, 0.02, 0.01),
+            stereo: stereo([2.0; 7]),
+            boundary: covered,
+        };
+        let clears = || {
+            Decider::new(DecideConfig {
+                front_range_clears_hidden: true,
+                ..DecideConfig::default()
+            })
+            .unwrap()
+            .with_rig(&rig)
+        };
+        let mut dec = clears();
+        let d = dec.decide(&p);
+        assert!(
+            matches!(d.reason, Reason::ObstacleAhead { .. }),
+            "a hidden foot stops it: {d:?}"
+        );
+        // By default a reading that hits nothing leaves it (the fan could pass under a seat).
+        let mut dec = decider().with_rig(&rig);
+        dec.note_front_range(Some(Fan::PEPPER.reading([(1.2, 0.0)])));
+        assert!(dec.decide(&p).is_stop());
+        // The front laser hits nothing in the corridor within 1.2 m: the hidden feet in its
+        // fan cannot be there (the mask is wrong: a rug or a dark patch read as not floor).
+        let mut dec = clears();
+        dec.note_front_range(Some(Fan::PEPPER.reading([(1.2, 0.0)])));
+        let d = dec.decide(&p);
+        let Action::Move(m) = d.action else {
+            panic!("{d:?}")
+        };
+        assert_eq!(m.turn_deg, 0, "{d:?}");
+        assert!(
+            dec.memory()
+                .unwrap()
+                .points()
+                .iter()
+                .all(|q| !q.hidden || q.x > 1.0),
+            "{:?}",
+            dec.memory().unwrap().points()
+        );
+        // A hit 0.45 m ahead confirms an obstacle: the robot stops.
+        let mut dec = clears();
+        dec.note_front_range(Some(Fan::PEPPER.reading([(0.45, 0.0)])));
+        assert!(dec.decide(&p).is_stop());
     }
 
     #[test]

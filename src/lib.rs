@@ -70,6 +70,7 @@ pub mod link;
 pub mod memory;
 pub mod nav;
 pub mod nn;
+pub mod range;
 pub mod rig;
 pub mod segment;
 pub mod session;

@@ -53,12 +53,17 @@
 //! 44) came right after a frame whose explained feet let through a step that the default
 //! placement would have stopped: the obstacle reached nearer than its foot as seen from
 //! farther away (a corner, an overhang), inside the corridor's 6 cm margin beyond Pepper's
-//! footprint. Not kept. Points farther
-//! than `radius_m` from the robot are forgotten (dead reckoning drifts). Everything is
+//! footprint. Not kept. Hidden feet are marked as such ([`MemPoint::hidden`]), so that
+//! the robot's own front range reading can drop the ones it sees through
+//! ([`ObstacleMemory::rule_out_hidden`], [`crate::range`]; off by default, `[decide]
+//! front_range_clears_hidden`: the low fan passes under seats and table tops that cover the
+//! bottom of the view, and in closed loop it gave more distance and more collisions). Points
+//! farther than `radius_m` from the robot are forgotten (dead reckoning drifts). Everything is
 //! fixed-size: nothing is allocated per frame.
 
 use crate::image::Gray;
 use crate::nav::{CORRIDOR_WIDTH_M, FREE_CAP_M, FreeSpace, HEADINGS_DEG};
+use crate::range::Fan;
 use crate::rig::Rig;
 
 /// Mask columns read per frame.
@@ -269,7 +274,16 @@ pub type Pose = (f32, f32, f32);
 pub struct ObstacleMemory {
     rig: Rig,
     params: MemoryParams,
-    points: heapless::Vec<(f32, f32), MAX_POINTS>,
+    points: heapless::Vec<MemPoint, MAX_POINTS>,
+}
+
+/// A remembered obstacle point in the odometry frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MemPoint {
+    pub x: f32,
+    pub y: f32,
+    /// Only a hidden foot ([`RayEnd::Hidden`]): placed by assumption, never seen.
+    pub hidden: bool,
 }
 
 impl ObstacleMemory {
@@ -282,7 +296,7 @@ impl ObstacleMemory {
     }
 
     /// Points remembered (odometry frame).
-    pub fn points(&self) -> &[(f32, f32)] {
+    pub fn points(&self) -> &[MemPoint] {
         &self.points
     }
 
@@ -297,8 +311,8 @@ impl ObstacleMemory {
         let (w, h) = (self.rig.width as f64, self.rig.height as f64);
         let radius2 = self.params.radius_m * self.params.radius_m;
         let rig = &self.rig;
-        self.points.retain(|&p| {
-            let (x, y) = to_robot(pose, p);
+        self.points.retain(|p| {
+            let (x, y) = to_robot(pose, (p.x, p.y));
             if x * x + y * y > radius2 {
                 return false;
             }
@@ -313,7 +327,7 @@ impl ObstacleMemory {
             (v as f32) < b.rays[i].end_v + 1.0
         });
         for r in b.rays.iter().filter(|r| r.end != RayEnd::Open) {
-            self.remember(pose, r.x, r.y);
+            self.remember(pose, r.x, r.y, r.end == RayEnd::Hidden);
         }
     }
 
@@ -328,22 +342,24 @@ impl ObstacleMemory {
         for (&f, &deg) in free.iter().zip(HEADINGS_DEG.iter()) {
             if f < self.params.stereo_range_m {
                 let (s, c) = (deg as f32).to_radians().sin_cos();
-                self.remember(pose, f * c, f * s);
+                self.remember(pose, f * c, f * s, false);
             }
         }
     }
 
     /// Stores the robot-frame point `(x, y)` seen from `pose`, unless a remembered point is
-    /// within `merge_m`; when full, the point farthest from the robot makes room.
-    fn remember(&mut self, pose: Pose, x: f32, y: f32) {
+    /// within `merge_m` (which then stays hidden only if both are); when full, the point
+    /// farthest from the robot makes room.
+    fn remember(&mut self, pose: Pose, x: f32, y: f32, hidden: bool) {
         let (c, s) = (pose.2.cos(), pose.2.sin());
         let p = (pose.0 + c * x - s * y, pose.1 + s * x + c * y);
         let m2 = self.params.merge_m * self.params.merge_m;
-        if self
+        if let Some(q) = self
             .points
-            .iter()
-            .any(|q| (q.0 - p.0).powi(2) + (q.1 - p.1).powi(2) <= m2)
+            .iter_mut()
+            .find(|q| (q.x - p.0).powi(2) + (q.y - p.1).powi(2) <= m2)
         {
+            q.hidden &= hidden;
             return;
         }
         if self.points.is_full() {
@@ -351,8 +367,8 @@ impl ObstacleMemory {
                 .points
                 .iter()
                 .enumerate()
-                .map(|(k, &q)| {
-                    let (x, y) = to_robot(pose, q);
+                .map(|(k, q)| {
+                    let (x, y) = to_robot(pose, (q.x, q.y));
                     (k, x * x + y * y)
                 })
                 .max_by(|a, b| a.1.total_cmp(&b.1))
@@ -361,14 +377,30 @@ impl ObstacleMemory {
                 self.points.swap_remove(k);
             }
         }
-        let _ = self.points.push(p);
+        let _ = self.points.push(MemPoint {
+            x: p.0,
+            y: p.1,
+            hidden,
+        });
+    }
+
+    /// Drops the hidden feet that the robot's front range `reading`, taken at `pose`, rules
+    /// out ([`Fan::rules_out`]: inside the fan, clearly nearer than the nearest hit of a
+    /// corridor they lie in). Returns how many were dropped.
+    pub fn rule_out_hidden(&mut self, pose: Pose, fan: &Fan, reading: &FreeSpace) -> usize {
+        let before = self.points.len();
+        self.points.retain(|p| {
+            let (x, y) = to_robot(pose, (p.x, p.y));
+            !(p.hidden && fan.rules_out(reading, x, y))
+        });
+        before - self.points.len()
     }
 
     /// Free distance per heading from `pose` up to a remembered point (see the module doc).
     pub fn free_space(&self, pose: Pose) -> FreeSpace {
         let mut f = [FREE_CAP_M as f32; 7];
-        for &p in &self.points {
-            let (x, y) = to_robot(pose, p);
+        for p in &self.points {
+            let (x, y) = to_robot(pose, (p.x, p.y));
             corridor_min(&mut f, x, y);
         }
         f
@@ -463,6 +495,58 @@ mod tests {
         assert!(b.rays.iter().all(|r| r.end == RayEnd::Hidden));
         let free = b.free_space();
         assert!(free[3] < 0.5, "inside the stop distance: {free:?}");
+    }
+
+    #[test]
+    fn a_range_reading_drops_only_the_hidden_feet_it_sees_through() {
+        let rig = Rig::default();
+        let f = BoundaryFinder::new(&rig, MemoryParams::default());
+        let mut mem = ObstacleMemory::new(&rig, MemoryParams::default());
+        let pose = (0.0, 0.0, 0.0);
+        // A box seen on visible floor 1.2 m ahead, then (a step later) the bottom of the
+        // middle columns covered: hidden feet about 0.38 m ahead.
+        mem.observe(
+            pose,
+            &f.find(&mask(&rig, |x, y| (1.2..1.5).contains(&x) && y.abs() < 0.2))
+                .unwrap(),
+        );
+        let seen = mem.points().len();
+        assert!(seen > 0 && mem.points().iter().all(|p| !p.hidden));
+        let covered = f
+            .find(&mask(&rig, |x, y| x < 0.95 && y.abs() < 0.15))
+            .unwrap();
+        mem.observe(pose, &covered);
+        let hidden = mem.points().iter().filter(|p| p.hidden).count();
+        assert!(hidden > 0, "{:?}", mem.points());
+        // The box is a wall to the laser 1.2 m ahead: the hidden feet go, the box's feet stay.
+        let fan = Fan::PEPPER;
+        assert_eq!(
+            mem.rule_out_hidden(pose, &fan, &fan.reading([(0.45, 0.0)])),
+            0,
+            "a near hit rules out nothing"
+        );
+        assert_eq!(
+            mem.rule_out_hidden(pose, &fan, &fan.reading([(1.2, 0.0)])),
+            hidden
+        );
+        assert!(mem.points().iter().all(|p| !p.hidden) && !mem.points().is_empty());
+        assert!((mem.free_space(pose)[3] - 1.2).abs() < 0.05);
+        // Something beside the path covers a bottom corner: its hidden feet land at the
+        // corridor's edge near the robot, where the fan does not look, and stay.
+        let corner = f.find(&mask(&rig, |x, y| x < 0.95 && y > 0.3)).unwrap();
+        mem.clear();
+        mem.observe(pose, &corner);
+        let n = mem.points().len();
+        let in_corridor = |p: &MemPoint| p.y.abs() <= CORRIDOR_WIDTH_M as f32 / 2.0;
+        assert!(mem.points().iter().any(in_corridor), "{:?}", mem.points());
+        mem.rule_out_hidden(pose, &fan, &[fan.max_reading_m(); 7]);
+        assert!(mem.points().iter().any(in_corridor), "{:?}", mem.points());
+        assert!(mem.points().len() <= n);
+        assert!(
+            mem.points()
+                .iter()
+                .all(|p| !p.hidden || !fan.rules_out(&[fan.max_reading_m(); 7], p.x, p.y))
+        );
     }
 
     #[test]

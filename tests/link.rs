@@ -312,7 +312,7 @@ fn forged_replayed_reflected_and_broken_datagrams_are_rejected_by_reason() {
 
     let other = LinkKeys::new(&Key::from_bytes([0x55; 32]));
     let mut wrong_version = encode(&keys, 0xb, seq0 + 1, forward(10));
-    wrong_version[0] = 2;
+    wrong_version[0] = 1; // a version-1 peer
     let mut flipped = encode(&keys, 0xb, seq0 + 2, forward(10));
     flipped[5] ^= 0x01;
     let mut long = encode(&keys, 0xb, seq0 + 3, forward(10));

@@ -26,13 +26,20 @@ fn body() -> impl Strategy<Value = Body> {
         (0..RefuseReason::ALL.len()).prop_map(|i| Outcome::Refused(RefuseReason::ALL[i])),
         (0..FailReason::ALL.len()).prop_map(|i| Outcome::Failed(FailReason::ALL[i])),
     ];
-    let ack = (any::<u64>(), any::<u64>(), outcome).prop_map(|(session, seq, outcome)| {
-        Body::Ack(Ack {
-            session,
-            seq,
-            outcome,
-        })
-    });
+    let ack = (
+        any::<u64>(),
+        any::<u64>(),
+        outcome,
+        proptest::option::of(any::<[u16; 7]>()),
+    )
+        .prop_map(|(session, seq, outcome, front_mm)| {
+            Body::Ack(Ack {
+                session,
+                seq,
+                outcome,
+                front_mm,
+            })
+        });
     let status = (
         any::<bool>(),
         any::<u64>(),

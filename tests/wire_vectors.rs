@@ -45,6 +45,7 @@ fn body_to_json(b: &Body) -> Value {
         Body::Ack(a) => json!({
             "kind": "ack", "session": hex16(a.session), "seq": a.seq,
             "outcome": a.outcome.name(), "reason": a.outcome.reason(),
+            "front_mm": a.front_mm,
         }),
         Body::Status(s) => json!({
             "kind": "status", "state": s.state.name(), "session": hex16(s.session), "seq": s.seq,
@@ -84,10 +85,18 @@ fn body_from_json(v: &Value) -> Body {
                 ),
                 o => panic!("outcome {o}"),
             };
+            let front_mm = (!v["front_mm"].is_null()).then(|| {
+                let a = v["front_mm"]
+                    .as_array()
+                    .expect("front_mm: null or 7 numbers");
+                assert_eq!(a.len(), 7, "front_mm in {v}");
+                std::array::from_fn(|i| a[i].as_u64().expect("mm") as u16)
+            });
             Body::Ack(Ack {
                 session: hex_u64(&v["session"]),
                 seq: u("seq"),
                 outcome,
+                front_mm,
             })
         }
         "status" => Body::Status(Status {
@@ -129,6 +138,7 @@ fn messages() -> Vec<(&'static str, Repr)> {
             session: s,
             seq,
             outcome: o,
+            front_mm: None,
         })
     };
     let mut v = vec![
@@ -146,6 +156,32 @@ fn messages() -> Vec<(&'static str, Repr)> {
         ("stop", Repr::new(s, seq + 3, Body::Stop)),
         ("heartbeat", Repr::new(s, seq + 4, Body::Heartbeat)),
         ("ack_done", Repr::new(robot, seq + 100, ack(Outcome::Done))),
+        (
+            "ack_done_front_range",
+            Repr::new(
+                robot,
+                seq + 130,
+                Body::Ack(Ack {
+                    session: s,
+                    seq,
+                    outcome: Outcome::Done,
+                    front_mm: Some([1556, 1556, 900, 420, 127, 128, 0]),
+                }),
+            ),
+        ),
+        (
+            "ack_failed_front_range_max",
+            Repr::new(
+                u64::MAX,
+                u64::MAX,
+                Body::Ack(Ack {
+                    session: u64::MAX,
+                    seq: u64::MAX,
+                    outcome: Outcome::Failed(FailReason::Internal),
+                    front_mm: Some([u16::MAX; 7]),
+                }),
+            ),
+        ),
     ];
     for (i, r) in RefuseReason::ALL.iter().enumerate() {
         v.push((
@@ -204,15 +240,18 @@ fn messages() -> Vec<(&'static str, Repr)> {
 
 /// Datagrams that must be rejected, with the reason's counter name.
 fn invalid(keys: &LinkKeys) -> Vec<(&'static str, Direction, Vec<u8>, &'static str)> {
+    const V: u8 = navcam::wire::VERSION;
     let a2r = Direction::AgentToRobot;
+    let r2a = Direction::RobotToAgent;
     let good = encode(keys, &messages()[2].1);
     let tagged = |frame: &[u8], dir| {
         let mut v = frame.to_vec();
         v.extend_from_slice(&keys.tag(dir, frame));
         v
     };
+    // A version-1 peer (before the Ack carried the range reading).
     let mut wrong_version = good.clone();
-    wrong_version[0] = 2;
+    wrong_version[0] = 1;
     let mut bad_mac = good.clone();
     bad_mac[good.len() - 1] ^= 0x80;
     let mut trailing = good.clone();
@@ -251,32 +290,47 @@ fn invalid(keys: &LinkKeys) -> Vec<(&'static str, Direction, Vec<u8>, &'static s
         (
             "unknown_body_tag",
             a2r,
-            tagged(&[1, 5, 7, 9], a2r),
+            tagged(&[V, 5, 7, 9], a2r),
             "malformed",
         ),
         (
             "overlong_varint",
             a2r,
-            tagged(&[1, 5, 0x87, 0x00, 1], a2r),
+            tagged(&[V, 5, 0x87, 0x00, 1], a2r),
             "malformed",
         ),
         (
             "forward_over_u16",
             a2r,
-            tagged(&[1, 5, 7, 0, 0, 0xff, 0xff, 0x7f], a2r),
+            tagged(&[V, 5, 7, 0, 0, 0xff, 0xff, 0x7f], a2r),
             "malformed",
         ),
         (
             "turn_15_authenticated",
             a2r,
-            tagged(&[1, 5, 7, 0, 15, 0], a2r),
+            tagged(&[V, 5, 7, 0, 15, 0], a2r),
             "out_of_range",
         ),
         (
             "forward_1001_authenticated",
             a2r,
-            tagged(&[1, 5, 7, 0, 0, 0xe9, 0x07], a2r),
+            tagged(&[V, 5, 7, 0, 0, 0xe9, 0x07], a2r),
             "out_of_range",
+        ),
+        // An Ack (session 1, seq 1, done) whose range reading is neither absent (0) nor
+        // present (1).
+        (
+            "ack_front_range_bad_option",
+            r2a,
+            tagged(&[V, 5, 7, 3, 1, 1, 0, 2], r2a),
+            "malformed",
+        ),
+        // Present, but only two of the seven values before the tag.
+        (
+            "ack_front_range_short",
+            r2a,
+            tagged(&[V, 5, 7, 3, 1, 1, 0, 1, 0x80, 0x01, 0x05], r2a),
+            "malformed",
         ),
     ]
 }

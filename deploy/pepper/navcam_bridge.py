@@ -43,12 +43,12 @@ import time
 # Wire format (mirror of src/wire)
 # --------------------------------------------------------------------------------------------
 
-VERSION = 1
+VERSION = 2
 TAG_LEN = 16
 HEADER_MIN_LEN = 4 + TAG_LEN
-# Largest frame: version 1 + session 10 + seq 10 + Status (tag 1, state 1, session 10, seq 10,
-# three u32 varints 5 each) = 58, plus the tag.
-MAX_DATAGRAM = 58 + TAG_LEN
+# Largest frame: version 1 + session 10 + seq 10 + Ack (tag 1, session 10, seq 10, outcome 1,
+# reason 1, range reading: option 1 + seven u16 varints 3 each) = 66, plus the tag.
+MAX_DATAGRAM = 66 + TAG_LEN
 RECV_BUF = 1536
 
 HEADINGS_DEG = (-30, -20, -10, 0, 10, 20, 30)
@@ -203,6 +203,13 @@ def encode_frame(session, seq, body):
             put_varint(out, REFUSE_REASONS.index(body["reason"]))
         elif body["outcome"] == "failed":
             put_varint(out, FAIL_REASONS.index(body["reason"]))
+        front = body.get("front_mm")
+        if front is None:
+            out.append(0)
+        else:
+            out.append(1)
+            for mm in front:
+                put_varint(out, mm)
     elif kind == "status":
         put_varint(out, STATES.index(body["state"]))
         for field in ("session", "seq", "executed", "rejected", "watchdog_stops"):
@@ -233,6 +240,13 @@ def _parse_body(r):
             body["reason"] = r.tag(REFUSE_REASONS)
         elif body["outcome"] == "failed":
             body["reason"] = r.tag(FAIL_REASONS)
+        present = r.byte()
+        if present == 0:
+            body["front_mm"] = None
+        elif present == 1:
+            body["front_mm"] = [r.varint(16) for _ in HEADINGS_DEG]
+        else:
+            raise WireError("malformed", "range reading neither absent nor present")
     elif kind == "status":
         body["state"] = r.tag(STATES)
         body["session"] = r.varint(64)
@@ -470,8 +484,13 @@ class RobotCore(object):
         })
 
     def _ack(self, to, session, seq, outcome, reason, replies):
+        # Where the robot now stands still: what its front laser sees from there (none for a
+        # refusal, which may come while another move runs).
+        front = None
+        if outcome != "refused":
+            front = getattr(self.motor, "front_range_mm", lambda: None)()
         d = self._make({"kind": "ack", "session": session, "seq": seq, "outcome": outcome,
-                        "reason": reason})
+                        "reason": reason, "front_mm": front})
         entry = self.sessions.get(session)
         if entry is not None:
             entry.cache(seq, d)
@@ -655,6 +674,39 @@ def pepper_duration_s(turn_deg, forward_mm):
 
 
 # --------------------------------------------------------------------------------------------
+# The front range reading (mirror of src/range.rs)
+# --------------------------------------------------------------------------------------------
+
+# Pepper's front horizontal laser: 15 segments, each an (X, Y) point in the laser's frame, in
+# metres. The laser sits FRONT_LASER_X_M ahead of the base's centre (the offset ROS's
+# naoqi_driver adds; check it on your robot with a box at a measured distance).
+FRONT_LASER_KEYS = [
+    "Device/SubDeviceList/Platform/LaserSensor/Front/Horizontal/Seg%02d/%s/Sensor/Value" % (i, axis)
+    for i in range(1, 16) for axis in ("X", "Y")
+]
+FRONT_LASER_X_M = 0.056
+# The farthest reading navcam's decider uses: the laser's origin plus its 1.5 m range
+# (navcam::range::Fan::PEPPER.max_reading_m()); it means "nothing hit in this corridor".
+FRONT_REACH_MM = 1556
+CORRIDOR_HALF_M = 0.30
+
+
+def front_reading_mm(points):
+    """navcam's free space from hit points ``(x, y)`` in the base frame (metres, x ahead, y
+    left): per heading of HEADINGS_DEG, the distance along it to the nearest point inside its
+    0.6 m-wide corridor, in mm, capped at FRONT_REACH_MM."""
+    out = [FRONT_REACH_MM] * len(HEADINGS_DEG)
+    for x, y in points:
+        for k, deg in enumerate(HEADINGS_DEG):
+            a = math.radians(deg)
+            along = x * math.cos(a) + y * math.sin(a)
+            lateral = -x * math.sin(a) + y * math.cos(a)
+            if along > 0 and abs(lateral) <= CORRIDOR_HALF_M:
+                out[k] = min(out[k], int(along * 1000))
+    return out
+
+
+# --------------------------------------------------------------------------------------------
 # Motors
 # --------------------------------------------------------------------------------------------
 
@@ -667,6 +719,7 @@ class AlMotionMotor(object):
 
     def __init__(self, motion, memory, log=None):
         self.motion = motion
+        self.memory = memory
         self.log = log or (lambda msg: None)
         self._lock = threading.Lock()
         self._generation = 0
@@ -678,6 +731,23 @@ class AlMotionMotor(object):
         self.motion.setExternalCollisionProtectionEnabled("All", True)
         self._subscriber = memory.subscriber("ALMotion/MoveFailed")
         self._subscriber.signal.connect(self._on_move_failed)
+
+    def front_range_mm(self):
+        """The front laser's reading now (``front_reading_mm``), or None if ALMemory does not
+        have it (a robot without the laser, a NAOqi that does not publish it)."""
+        try:
+            v = self.memory.getListData(FRONT_LASER_KEYS)
+            points = [
+                (float(v[i]) + FRONT_LASER_X_M, float(v[i + 1]))
+                for i in range(0, len(FRONT_LASER_KEYS), 2)
+                if v[i] is not None and v[i + 1] is not None
+            ]
+        except Exception as e:
+            self.log("front laser not readable: %s" % e)
+            return None
+        if not points:
+            return None
+        return front_reading_mm(points)
 
     def _on_move_failed(self, value):
         self.log("ALMotion/MoveFailed: %r" % (value,))

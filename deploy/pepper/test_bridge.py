@@ -159,12 +159,30 @@ class RobotRules(unittest.TestCase):
             self.assertEqual(c.poll(t)[0], [])
         r, e = c.poll(d)
         self.assertEqual(replies_of(r), [{"kind": "ack", "session": 7, "seq": 5000,
-                                          "outcome": "done", "reason": None}])
+                                          "outcome": "done", "reason": None,
+                                          "front_mm": None}])
         first = r[0][1]
         r, e = c.handle(d + MS, "a", m)
         self.assertEqual(r[0][1], first, "byte-identical Ack for the duplicate")
         self.assertEqual(c.counters["moves_started"], 1)
         self.assertEqual(c.counters["duplicates"], 2)
+
+    def test_acks_of_finished_moves_carry_the_motors_range_reading(self):
+        class RangedTimer(nb.TimerMotor):
+            def front_range_mm(self):
+                return [1556, 1556, 900, 420, 900, 1556, 1556]
+
+        c = nb.RobotCore(nb.LinkKeys(KEY), RangedTimer(), 0xABC, 1, 1000)
+        c.handle(0, "a", dgram(7, 5000, move(0, 100)))
+        d = int(nb.pepper_duration_s(0, 100) * 1e6)
+        c.handle(d // 2, "a", dgram(7, 5001, {"kind": "heartbeat"}))
+        r, _ = c.poll(d)
+        self.assertEqual(replies_of(r)[0]["front_mm"], [1556, 1556, 900, 420, 900, 1556, 1556])
+        # A refusal (here: busy with another move) carries none.
+        c.handle(d + MS, "a", dgram(7, 5002, move(0, 500)))
+        r, _ = c.handle(d + 2 * MS, "a", dgram(7, 5003, move(0, 500)))
+        refusals = [b for b in replies_of(r) if b["kind"] == "ack"]
+        self.assertEqual([(b["outcome"], b["front_mm"]) for b in refusals], [("refused", None)])
 
     def test_the_watchdog_stops_a_silent_move_after_exactly_500_ms(self):
         c = self.core()
@@ -240,7 +258,7 @@ class RobotRules(unittest.TestCase):
 
     def test_authenticated_out_of_range_is_refused_by_seq(self):
         c = self.core()
-        frame = bytearray([1, 7, 0xB8, 0x27, 0, 15, 0])
+        frame = bytearray([nb.VERSION, 7, 0xB8, 0x27, 0, 15, 0])
         data = bytes(frame + bytearray(nb.LinkKeys(KEY).tag(nb.AGENT_TO_ROBOT, frame)))
         r, e = c.handle(0, "a", data)
         self.assertEqual(replies_of(r)[0]["reason"], "out_of_range")
@@ -267,10 +285,21 @@ class FakeSubscriber(object):
 
 
 class FakeMemory(object):
-    """ALMemory's qi interface: subscriber(name).signal.connect(callback)."""
+    """ALMemory's qi interface: subscriber(name).signal.connect(callback), and getListData
+    over ``values`` (a missing key raises, as NAOqi does)."""
 
     def __init__(self):
         self.subscribers = {}
+        self.values = {}
+
+    def getListData(self, keys):
+        return [self.values[k] for k in keys]
+
+    def set_front_laser(self, points):
+        """The front laser's 15 segments, as (X, Y) in the laser's frame."""
+        for i, (x, y) in enumerate(points):
+            self.values[nb.FRONT_LASER_KEYS[2 * i]] = x
+            self.values[nb.FRONT_LASER_KEYS[2 * i + 1]] = y
 
     def subscriber(self, name):
         return self.subscribers.setdefault(name, FakeSubscriber())
@@ -371,6 +400,28 @@ class AlMotionAdapter(unittest.TestCase):
         self.assertEqual(self.motion.count("stopMove"), 1)
         time.sleep(0.05)
         self.assertEqual(self.motor.poll(0), ("idle", None))
+
+    def test_the_front_laser_becomes_navcams_free_space_per_heading(self):
+        # No laser keys in ALMemory: no reading.
+        self.assertIsNone(self.motor.front_range_mm())
+        # A wall 1.0 m ahead of the base (0.944 m ahead of the laser), seen by all 15
+        # segments across +-30 deg.
+        pts = []
+        for i in range(15):
+            a = math.radians(-30 + 60 * i / 14.0)
+            t = 0.944 / math.cos(a)
+            pts.append((t * math.cos(a), t * math.sin(a)))
+        self.memory.set_front_laser(pts)
+        f = self.motor.front_range_mm()
+        self.assertEqual(len(f), 7)
+        self.assertTrue(abs(f[3] - 1000) <= 1, f)
+        # The +-30 deg corridors meet the wall's points at about 1.0 m along their own heading
+        # too, the reading is symmetric, and never beyond the reach.
+        self.assertEqual(f, f[::-1])
+        self.assertTrue(all(800 <= v <= nb.FRONT_REACH_MM for v in f), f)
+        # Nothing within reach: every heading at the reach.
+        self.memory.set_front_laser([(5.0, 0.0)] * 15)
+        self.assertEqual(self.motor.front_range_mm(), [nb.FRONT_REACH_MM] * 7)
 
     def test_an_asleep_robot_or_disabled_protection_refuses(self):
         self.motion.awake = False

@@ -16,7 +16,8 @@ fuzz_target!(|data: &[u8]| {
     let mut robot: RobotLink<SimMotor, u8> =
         RobotLink::new(keys, RobotConfig::default(), SimMotor::new(1.0), 1, 1, 0);
     let mut out = RobotOutput::new();
-    // Feed the input whole and split at every 74th byte (several datagrams in one input).
+    // Feed the input whole and split at every MAX_DATAGRAM-th byte (several datagrams in one
+    // input).
     robot.handle(0, 0, data, &mut out);
     for chunk in data.chunks(navcam::wire::MAX_DATAGRAM) {
         robot.handle(1, 0, chunk, &mut out);

@@ -70,6 +70,10 @@ impl Policy for AgentPolicy {
         } else {
             self.decider.note_move_done(cmd, out.travelled_m as f32);
         }
+        self.decider.note_front_range(out.front);
+    }
+    fn begin(&mut self, front: Option<crate::nav::FreeSpace>) {
+        self.decider.note_front_range(front);
     }
 }
 

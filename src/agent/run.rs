@@ -264,10 +264,12 @@ impl<L: CommandLink> Agent<L> {
             (Some(Command::Move(m)), SendOutcome::Done) => {
                 self.stats.moves_done += 1;
                 self.decider.note_move_done(m, m.forward_mm as f32 / 1000.0);
+                self.decider.note_front_range(r.front_m());
                 self.robot = RobotState::Idle;
                 self.last_move_end_us = now;
             }
             (Some(Command::Stop), SendOutcome::Done) => {
+                self.decider.note_front_range(r.front_m());
                 self.robot = RobotState::Idle;
                 self.last_move_end_us = now;
             }
@@ -278,6 +280,7 @@ impl<L: CommandLink> Agent<L> {
                 // remembered nearer than it may be, which errs on the safe side).
                 if let Some(Command::Move(m)) = c {
                     self.decider.note_move_failed(m, 0.0);
+                    self.decider.note_front_range(r.front_m());
                 }
                 self.robot = RobotState::Idle;
                 self.last_move_end_us = now;
@@ -701,6 +704,8 @@ mod tests {
         pending: Option<(u64, Command, u32)>,
         started: Vec<Command>,
         seq: u64,
+        /// The range reading every Ack carries.
+        front_mm: Option<[u16; 7]>,
     }
 
     impl Scripted {
@@ -711,6 +716,7 @@ mod tests {
                 pending: None,
                 started: Vec::new(),
                 seq: 0,
+                front_mm: None,
             }
         }
     }
@@ -744,6 +750,7 @@ mod tests {
                 retries: 0,
                 rtt: None,
                 heartbeats: 0,
+                front_mm: self.front_mm,
             }))
         }
         fn wait(&mut self, _max: Duration) -> Result<Option<SendReport>, LinkError> {
@@ -851,6 +858,34 @@ mod tests {
         clock.advance(Duration::from_millis(300));
         let ev = a.on_frame(&fs[k], clock.now_us());
         assert!(matches!(ev.sent, Some(Command::Move(_))));
+    }
+
+    #[test]
+    fn an_obstacle_the_robots_range_sensor_reports_stops_the_next_step() {
+        let fs = frames(10);
+        let k = moving_frame(&fs);
+        // The same pair after every Ack; the robot reports (or not) a hit 0.3 m ahead in
+        // every corridor.
+        for front_mm in [None, Some([300u16; 7])] {
+            let clock = Arc::new(ManualClock::new());
+            clock.advance(Duration::from_secs(1));
+            let mut link = Scripted::new(SendOutcome::Done, 0);
+            link.front_mm = front_mm;
+            let mut a = agent(link, Mode::Step, clock.clone());
+            let mut reasons = Vec::new();
+            for _ in 0..6 {
+                clock.advance(Duration::from_millis(300));
+                let ev = a.on_frame(&fs[k], clock.now_us());
+                reasons.push(ev.decision.reason);
+                a.wait_idle(Duration::from_secs(1));
+            }
+            // After the first Ack (the opening Stop's) every decision has the reading.
+            let near = |r: &Reason| matches!(r, Reason::ObstacleAhead { distance_m } if (distance_m - 0.3).abs() < 1e-6);
+            match front_mm {
+                None => assert!(!reasons.iter().any(near), "{reasons:?}"),
+                Some(_) => assert!(reasons[1..].iter().all(near), "{reasons:?}"),
+            }
+        }
     }
 
     #[test]

@@ -158,6 +158,11 @@ struct DriveArgs {
     /// Render ideal frames (no camera effects).
     #[arg(long)]
     clean: bool,
+    /// Drive without Pepper's front range sensor: moves are acknowledged with no range
+    /// reading, as from a bridge that has none (by default each acknowledgement carries what
+    /// the front laser fan reads: `navcam::range`).
+    #[arg(long)]
+    no_front_range: bool,
     /// Only drive world number I of the run (the same world as in a full run).
     #[arg(long)]
     only: Option<u64>,
@@ -282,6 +287,7 @@ fn run_drive(a: DriveArgs) -> anyhow::Result<ExitCode> {
     let dc = DriveConfig {
         moves: a.moves,
         camera_effects: !a.clean,
+        front_range: (!a.no_front_range).then_some(navcam::range::Fan::PEPPER),
     };
     let mut agent_cfg = match &a.config {
         Some(p) => navcam::config::Config::load(p)?,

@@ -119,9 +119,16 @@ pub struct SendReport {
     pub rtt: Option<Duration>,
     /// Heartbeats sent while the command was pending.
     pub heartbeats: u32,
+    /// The robot's front range reading that came with the Ack ([`crate::wire::Ack::front_mm`]).
+    pub front_mm: Option<[u16; 7]>,
 }
 
 impl SendReport {
+    /// [`SendReport::front_mm`] in metres.
+    pub fn front_m(&self) -> Option<crate::nav::FreeSpace> {
+        self.front_mm.map(|f| f.map(|mm| mm as f32 / 1000.0))
+    }
+
     /// The `navcam send` output line.
     pub fn to_json(&self) -> serde_json::Value {
         json!({
@@ -132,6 +139,7 @@ impl SendReport {
             "session": format!("{:016x}", self.session),
             "seq": self.seq,
             "heartbeats": self.heartbeats,
+            "front_mm": self.front_mm,
         })
     }
 }
@@ -183,6 +191,8 @@ struct Pending {
     heartbeats: u32,
     /// The outcome and when it was known.
     result: Option<(SendOutcome, u64)>,
+    /// The Ack's range reading.
+    front_mm: Option<[u16; 7]>,
 }
 
 /// A random, non-zero 64-bit session id.
@@ -302,6 +312,7 @@ impl AgentCore {
             next_hb_us: u64::MAX,
             heartbeats: 0,
             result: None,
+            front_mm: None,
         });
         Ok(seq)
     }
@@ -389,6 +400,7 @@ impl AgentCore {
             Body::Ack(a) => match pending {
                 Some(p) if a.session == self.session && a.seq == p.seq => {
                     p.result = Some((a.outcome.into(), now_us));
+                    p.front_mm = a.front_mm;
                     bump(&mut self.counters.acks);
                 }
                 _ => bump(&mut self.counters.stray_acks),
@@ -435,6 +447,7 @@ impl AgentCore {
                     .map(|t| Duration::from_micros(at.saturating_sub(t))),
             },
             heartbeats: p.heartbeats,
+            front_mm: p.front_mm,
         };
         self.pending = None;
         Some(report)

@@ -31,6 +31,11 @@ pub trait Motor {
     fn next_change_us(&self) -> Option<u64> {
         None
     }
+    /// The robot's front range reading now ([`Ack::front_mm`]), asked when a motion ends or
+    /// a Stop is done; `None` (the default) for a robot without a range sensor.
+    fn front_range_mm(&mut self) -> Option<[u16; 7]> {
+        None
+    }
 }
 
 /// What [`Motor::poll`] says.
@@ -570,10 +575,16 @@ impl<M: Motor, A: Copy + Eq> RobotLink<M, A> {
     /// Makes the Ack for (session, seq), caches it in the session's entry (if still known),
     /// and queues it for `to`.
     fn ack(&mut self, to: A, session: u64, seq: u64, outcome: Outcome, out: &mut RobotOutput<A>) {
+        // Where the robot now stands still: what its range sensor sees from there.
+        let front_mm = match outcome {
+            Outcome::Refused(_) => None,
+            _ => self.motor.front_range_mm(),
+        };
         let Some(d) = self.make(Body::Ack(Ack {
             session,
             seq,
             outcome,
+            front_mm,
         })) else {
             return;
         };
@@ -852,7 +863,8 @@ mod tests {
             vec![Ack {
                 session: 7,
                 seq: 5000,
-                outcome: Outcome::Done
+                outcome: Outcome::Done,
+                front_mm: None,
             }]
         );
         let first = out.replies[0].1.as_bytes().to_vec();
@@ -898,7 +910,8 @@ mod tests {
             vec![Ack {
                 session: 7,
                 seq: 5000,
-                outcome: Outcome::Failed(FailReason::Watchdog)
+                outcome: Outcome::Failed(FailReason::Watchdog),
+                front_mm: None,
             }]
         );
         assert!(r.moving().is_none());
@@ -917,12 +930,14 @@ mod tests {
                 Ack {
                     session: 7,
                     seq: 5000,
-                    outcome: Outcome::Failed(FailReason::Preempted)
+                    outcome: Outcome::Failed(FailReason::Preempted),
+                    front_mm: None,
                 },
                 Ack {
                     session: 7,
                     seq: 5002,
-                    outcome: Outcome::Done
+                    outcome: Outcome::Done,
+                    front_mm: None,
                 },
             ]
         );
@@ -984,6 +999,7 @@ mod tests {
                     session: 7,
                     seq: 1,
                     outcome: Outcome::Done,
+                    front_mm: None,
                 }),
             ),
         );
@@ -1063,7 +1079,7 @@ mod tests {
     fn authenticated_out_of_range_moves_are_refused_by_seq() {
         let mut r = robot();
         // turn 15: a key holder with a bug.
-        let mut frame = vec![1u8, 7, 0xb8, 0x27, 0, 15, 0];
+        let mut frame = vec![crate::wire::VERSION, 7, 0xb8, 0x27, 0, 15, 0];
         let tag = keys().tag(Direction::AgentToRobot, &frame);
         frame.extend_from_slice(&tag);
         let out = feed(&mut r, 0, &frame);
@@ -1072,7 +1088,8 @@ mod tests {
             vec![Ack {
                 session: 7,
                 seq: 5048,
-                outcome: Outcome::Refused(RefuseReason::OutOfRange)
+                outcome: Outcome::Refused(RefuseReason::OutOfRange),
+                front_mm: None,
             }]
         );
         assert_eq!(r.counters().rejected(RejectReason::OutOfRange), 1);

@@ -10,6 +10,7 @@
 
 use crate::clock::{Clock, ManualClock};
 use crate::nav::{HEADINGS_DEG, Label, MoveCmd, PEPPER_FOOTPRINT_M, best_turn, heading_index};
+use crate::range::Fan;
 use crate::rig::Rig;
 use crate::sim::geom::Pose;
 use crate::sim::render::{Appearance, GroundTruth, Renderer};
@@ -46,6 +47,9 @@ pub trait Policy {
     /// What became of the last move (a real robot reports a failed move, e.g. when its
     /// bumpers stop it; here: a collision).
     fn outcome(&mut self, _out: &MoveOutcome) {}
+    /// Before the first move: the robot's front range reading at the start pose, as the Ack
+    /// of the agent's opening Stop carries it (`None` without a range sensor).
+    fn begin(&mut self, _front: Option<crate::nav::FreeSpace>) {}
 }
 
 impl<P: Policy + ?Sized> Policy for Box<P> {
@@ -60,6 +64,9 @@ impl<P: Policy + ?Sized> Policy for Box<P> {
     }
     fn outcome(&mut self, out: &MoveOutcome) {
         (**self).outcome(out)
+    }
+    fn begin(&mut self, front: Option<crate::nav::FreeSpace>) {
+        (**self).begin(front)
     }
 }
 
@@ -165,6 +172,47 @@ pub struct MoveOutcome {
     /// Metres walked (less than commanded after a collision).
     pub travelled_m: f64,
     pub collided: bool,
+    /// The robot's front range reading at the new pose ([`fan_reading`]), as Pepper's bridge
+    /// reports it with the move's acknowledgement; `None` without a range sensor.
+    pub front: Option<crate::nav::FreeSpace>,
+}
+
+/// What the range-finder `fan` at `pose` reads in `world` ([`Fan::reading`]): rays 1 degree
+/// apart across the fan, each stopped by the first blocker whose height range contains the
+/// fan's height (a table top or seat above it is not seen; walls and anything standing on the
+/// floor are).
+pub fn fan_reading(world: &World, pose: &Pose, fan: &Fan) -> crate::nav::FreeSpace {
+    let dir = pose.dir();
+    let origin = [
+        pose.x + dir[0] * fan.origin_x_m as f64,
+        pose.y + dir[1] * fan.origin_x_m as f64,
+    ];
+    let h = fan.height_m as f64;
+    let reach = fan.range_m as f64 + 0.1;
+    let near: Vec<_> = world
+        .blockers
+        .iter()
+        .filter(|b| b.z[0] <= h && b.z[1] >= h)
+        .filter(|b| {
+            let dx = (b.lo[0] - origin[0]).max(origin[0] - b.hi[0]).max(0.0);
+            let dy = (b.lo[1] - origin[1]).max(origin[1] - b.hi[1]).max(0.0);
+            dx.hypot(dy) <= reach
+        })
+        .collect();
+    let n = (2.0 * fan.half_angle_deg).round() as i32;
+    let hits = (0..=n).filter_map(|k| {
+        let a = (-fan.half_angle_deg as f64 + k as f64).to_radians();
+        let d = pose.turned(a.to_degrees()).dir();
+        let t = near
+            .iter()
+            .filter_map(|b| b.fp.disc_sweep_hit(origin, d, 0.001))
+            .fold(f64::INFINITY, f64::min);
+        (t <= fan.range_m as f64).then(|| {
+            let (s, c) = a.sin_cos();
+            ((fan.origin_x_m as f64 + t * c) as f32, (t * s) as f32)
+        })
+    });
+    fan.reading(hits)
 }
 
 /// Executes `cmd` from `pose` in `world`: turn in place (a disc turning on the spot cannot
@@ -177,6 +225,7 @@ pub fn execute_move(world: &World, pose: &Pose, cmd: &MoveCmd) -> MoveOutcome {
             pose: turned,
             travelled_m: 0.0,
             collided: false,
+            front: None,
         };
     }
     let (d, hit) = world.sweep(
@@ -189,6 +238,7 @@ pub fn execute_move(world: &World, pose: &Pose, cmd: &MoveCmd) -> MoveOutcome {
         pose: turned.stepped(d),
         travelled_m: d,
         collided: hit,
+        front: None,
     }
 }
 
@@ -222,6 +272,9 @@ pub struct DriveConfig {
     pub moves: u64,
     /// Random camera effects on the frames the policy sees.
     pub camera_effects: bool,
+    /// The robot's front range sensor, read after every move and reported to the policy
+    /// ([`MoveOutcome::front_m`]); `None`: no range sensor.
+    pub front_range: Option<Fan>,
 }
 
 /// Drives `policy` for `cfg.moves` moves in `world` from `start`. Every move renders the pair
@@ -241,6 +294,7 @@ pub fn drive_world(
     let mut pose = start;
     let mut stats = DriveStats::default();
     let rig = renderer.rig().clone();
+    policy.begin(cfg.front_range.map(|fan| fan_reading(world, &pose, &fan)));
     for k in 0..cfg.moves {
         let app = if cfg.camera_effects {
             Appearance::random(&mut rng)
@@ -266,7 +320,10 @@ pub fn drive_world(
             policy: policy.name().to_string(),
             reason: format!("invalid move {cmd:?}: {reason}"),
         })?;
-        let out = execute_move(world, &pose, &cmd);
+        let mut out = execute_move(world, &pose, &cmd);
+        out.front = cfg
+            .front_range
+            .map(|fan| fan_reading(world, &out.pose, &fan));
         log::debug!(
             "move {k}: {cmd:?} from ({:.2}, {:.2}, {:.0} deg): travelled {:.2} m{}",
             pose.x,
@@ -275,6 +332,9 @@ pub fn drive_world(
             out.travelled_m,
             if out.collided { ", COLLIDED" } else { "" }
         );
+        if let Some(f) = out.front {
+            log::debug!("move {k}: front range {f:.2?} m");
+        }
         policy.outcome(&out);
         pose = out.pose;
         stats.distance_m += out.travelled_m;
@@ -327,6 +387,33 @@ mod tests {
     }
 
     #[test]
+    fn the_front_fan_reads_what_stands_on_the_floor_and_not_a_table_top_above_it() {
+        let room = |z: (f64, f64)| {
+            let mut w =
+                World::from_plan(0, vec![(Rect::new(0.0, 0.0, 6.0, 4.0), false)], vec![], 0.1);
+            // A 0.4 m box 1.0 m ahead of a robot at (2, 2) facing +x, 0.1 m left of its path.
+            w.add_box([3.2, 2.1], [0.2, 0.2], z, 0.0, [0, 0, 0]);
+            w.finish();
+            w
+        };
+        let pose = Pose::new(2.0, 2.0, 0.0);
+        let fan = Fan::PEPPER;
+        let on_floor = fan_reading(&room((0.0, 0.5)), &pose, &fan);
+        assert!((on_floor[3] - 1.0).abs() < 0.01, "{on_floor:?}");
+        // The box is left of the path: the -30 deg corridor passes it.
+        assert_eq!(on_floor[0], fan.max_reading_m(), "{on_floor:?}");
+        // Raised 0.4..0.75 m (a table top): the fan passes under it.
+        let raised = fan_reading(&room((0.4, 0.75)), &pose, &fan);
+        assert_eq!(raised, [fan.max_reading_m(); 7]);
+        // Facing the wall 1.0 m away: the wall is read.
+        let wall = fan_reading(&room((0.4, 0.75)), &Pose::new(5.0, 1.0, 0.0), &fan);
+        assert!((0.9..=1.05).contains(&wall[3]), "{wall:?}");
+        // Turned away from the box, beside the fan: nothing.
+        let aside = fan_reading(&room((0.0, 0.5)), &Pose::new(2.0, 2.0, 90.0), &fan);
+        assert_eq!(aside, [fan.max_reading_m(); 7]);
+    }
+
+    #[test]
     fn oracle_drives_without_collisions_and_beats_random() {
         let cfg = WorldConfig {
             floor_res: 64,
@@ -339,6 +426,7 @@ mod tests {
         let dc = DriveConfig {
             moves: 60,
             camera_effects: false,
+            front_range: None,
         };
         let clock = ManualClock::new();
         let mut oracle_total = DriveStats::default();

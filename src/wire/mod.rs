@@ -17,7 +17,7 @@
 //!
 //! | offset | field        | encoding            | meaning                                     |
 //! |--------|--------------|---------------------|---------------------------------------------|
-//! | 0      | `version`    | u8, raw byte        | [`VERSION`] (currently 1)                   |
+//! | 0      | `version`    | u8, raw byte        | [`VERSION`] (currently 2)                   |
 //! | 1      | `session`    | u64 varint, 1..10 B | sender's session id (random per process)    |
 //! | ..     | `seq`        | u64 varint, 1..10 B | sender's sequence number, +1 per datagram   |
 //! | ..     | `body` tag   | u32 varint (1 B)    | 0 Move, 1 Stop, 2 Heartbeat, 3 Ack, 4 Status |
@@ -31,11 +31,14 @@
 //! | 0 `Move`      | `turn_deg` i8 raw byte (-30..=30, step 10, + = left), `forward_mm` u16 varint (0..=1000) |
 //! | 1 `Stop`      | none                                                                          |
 //! | 2 `Heartbeat` | none                                                                          |
-//! | 3 `Ack`       | `session` u64 varint, `seq` u64 varint (the command acknowledged), `outcome`: u32 varint 0 Done / 1 Refused / 2 Failed, then for Refused a [`RefuseReason`] index, for Failed a [`FailReason`] index (u32 varint each) |
+//! | 3 `Ack`       | `session` u64 varint, `seq` u64 varint (the command acknowledged), `outcome`: u32 varint 0 Done / 1 Refused / 2 Failed, then for Refused a [`RefuseReason`] index, for Failed a [`FailReason`] index (u32 varint each); then `front_mm`: one byte 0 (no reading) or 1 followed by seven u16 varints, the front range reading per heading -30..30 deg in mm ([`Ack::front_mm`], version 2) |
 //! | 4 `Status`    | `state` u32 varint (0 Idle, 1 Moving), `session` u64 and `seq` u64 varints (the current or last motion command, 0 if none), `executed`, `rejected`, `watchdog_stops` u32 varints |
 //!
-//! The largest datagram is [`MAX_DATAGRAM`] = 74 bytes (computed from postcard's `MaxSize` plus the
-//! tag). A Move from a real agent (random 64-bit session id, clock-based seq) is 38-39 bytes.
+//! The largest datagram is [`MAX_DATAGRAM`] = 82 bytes (computed from postcard's `MaxSize` plus the
+//! tag: an Ack with a range reading). A Move from a real agent (random 64-bit session id,
+//! clock-based seq) is 38-39 bytes. Version 1 had no `front_mm`;
+//! a version-1 peer's datagrams are rejected as `WrongVersion`. The MAC labels below kept
+//! their "v1".
 //!
 //! # Authentication and direction
 //!

@@ -8,8 +8,9 @@ use postcard::experimental::max_size::MaxSize;
 use serde::{Deserialize, Serialize};
 use std::fmt;
 
-/// Protocol version, the first byte of every datagram.
-pub const VERSION: u8 = 1;
+/// Protocol version, the first byte of every datagram (2: the Ack carries the robot's front
+/// range reading).
+pub const VERSION: u8 = 2;
 /// Length of the truncated HMAC-SHA256 tag at the end of every datagram.
 pub const TAG_LEN: usize = 16;
 /// The shortest possible datagram: version, one-byte session, one-byte seq, one-byte body tag
@@ -88,6 +89,11 @@ pub struct Ack {
     /// The command's sequence number.
     pub seq: u64,
     pub outcome: Outcome,
+    /// The robot's own front range reading where the command left it ([`crate::range`]): per
+    /// heading of [`HEADINGS_DEG`], millimetres from the robot's centre to the nearest point
+    /// its range sensor hit in that heading's corridor, the sensor's reach where it hit
+    /// nothing. `None` from a robot without one (and in Acks that are not for a motion).
+    pub front_mm: Option<[u16; 7]>,
 }
 
 /// Whether the robot is executing a motion.
@@ -547,18 +553,16 @@ mod tests {
         let big = Repr::new(
             u64::MAX,
             u64::MAX,
-            Body::Status(Status {
-                state: MotionState::Moving,
+            Body::Ack(Ack {
                 session: u64::MAX,
                 seq: u64::MAX,
-                executed: u32::MAX,
-                rejected: u32::MAX,
-                watchdog_stops: u32::MAX,
+                outcome: Outcome::Failed(FailReason::Internal),
+                front_mm: Some([u16::MAX; 7]),
             }),
         );
         assert_eq!(enc(&big).len(), MAX_DATAGRAM);
         // Stated in the module docs and in deploy/pepper/navcam_bridge.py.
-        assert_eq!(MAX_DATAGRAM, 74);
+        assert_eq!(MAX_DATAGRAM, 82);
         let small = enc(&Repr::new(1, 1, Body::Stop));
         assert_eq!(small.len(), HEADER_MIN_LEN);
     }
@@ -574,11 +578,19 @@ mod tests {
                 session: 9,
                 seq: 1 << 40,
                 outcome: Outcome::Refused(RefuseReason::Busy),
+                front_mm: None,
             }),
             Body::Ack(Ack {
                 session: 9,
                 seq: 3,
                 outcome: Outcome::Failed(FailReason::MoveFailed),
+                front_mm: None,
+            }),
+            Body::Ack(Ack {
+                session: 9,
+                seq: 4,
+                outcome: Outcome::Done,
+                front_mm: Some([0, 127, 128, 420, 1556, 16384, u16::MAX]),
             }),
             Body::Status(Status {
                 state: MotionState::Idle,
@@ -602,8 +614,44 @@ mod tests {
         let bytes = enc(&Repr::new(0x81, 5, mv(-10, 300)));
         // version, session 0x81 = varint [0x81, 0x01], seq 5, Move tag 0, turn -10 as a raw
         // byte, forward 300 = varint [0xac, 0x02], then 16 tag bytes.
-        assert_eq!(&bytes[..8], &[1, 0x81, 0x01, 5, 0, 0xf6, 0xac, 0x02]);
+        assert_eq!(&bytes[..8], &[VERSION, 0x81, 0x01, 5, 0, 0xf6, 0xac, 0x02]);
         assert_eq!(bytes.len(), 8 + TAG_LEN);
+    }
+
+    #[test]
+    fn ack_layout_matches_the_documented_table() {
+        let ack = |front_mm| {
+            enc(&Repr::new(
+                5,
+                6,
+                Body::Ack(Ack {
+                    session: 5,
+                    seq: 1,
+                    outcome: Outcome::Done,
+                    front_mm,
+                }),
+            ))
+        };
+        // version, session 5, seq 6, Ack tag 3, acked session 5 and seq 1, Done 0, then the
+        // range reading: 0 = none ...
+        let none = ack(None);
+        assert_eq!(&none[..8], &[VERSION, 5, 6, 3, 5, 1, 0, 0]);
+        assert_eq!(none.len(), 8 + TAG_LEN);
+        // ... or 1 and seven varints: 1556 = [0x94, 0x0c], 900 = [0x84, 0x07], 420 =
+        // [0xa4, 0x03], 0 = [0].
+        let some = ack(Some([1556, 1556, 900, 420, 900, 1556, 0]));
+        assert_eq!(
+            &some[..21],
+            &[
+                VERSION, 5, 6, 3, 5, 1, 0, 1, 0x94, 0x0c, 0x94, 0x0c, 0x84, 0x07, 0xa4, 0x03, 0x84,
+                0x07, 0x94, 0x0c, 0
+            ]
+        );
+        assert_eq!(some.len(), 21 + TAG_LEN);
+        // A flag that is neither 0 nor 1 is malformed.
+        let r2a = Direction::RobotToAgent;
+        let e = Repr::decode(&keys(), r2a, &tagged(&[VERSION, 5, 6, 3, 5, 1, 0, 2], r2a));
+        assert_eq!(e.unwrap_err().reason(), RejectReason::Malformed);
     }
 
     #[test]
@@ -613,11 +661,12 @@ mod tests {
         let good = enc(&Repr::new(42, 7, mv(10, 500)));
         assert!(Repr::decode(&k, a2r, &good).is_ok());
 
+        // A version-1 peer's datagram.
         let mut v = good.clone();
-        v[0] = 2;
+        v[0] = 1;
         assert_eq!(
             Repr::decode(&k, a2r, &v),
-            Err(WireError::WrongVersion { found: 2 })
+            Err(WireError::WrongVersion { found: 1 })
         );
 
         let mut v = good.clone();
@@ -665,6 +714,7 @@ mod tests {
                 session: 42,
                 seq: 7,
                 outcome: Outcome::Done,
+                front_mm: None,
             }),
         ));
         assert_eq!(
@@ -687,7 +737,7 @@ mod tests {
     fn authenticated_out_of_range_values_name_the_field() {
         let a2r = Direction::AgentToRobot;
         // turn 15 (not a heading)
-        let e = Repr::decode(&keys(), a2r, &tagged(&[1, 42, 7, 0, 15, 0], a2r));
+        let e = Repr::decode(&keys(), a2r, &tagged(&[VERSION, 42, 7, 0, 15, 0], a2r));
         assert_eq!(
             e,
             Err(WireError::OutOfRange {
@@ -698,7 +748,11 @@ mod tests {
             })
         );
         // forward 1001 = varint [0xe9, 0x07]
-        let e = Repr::decode(&keys(), a2r, &tagged(&[1, 42, 7, 0, 0, 0xe9, 0x07], a2r));
+        let e = Repr::decode(
+            &keys(),
+            a2r,
+            &tagged(&[VERSION, 42, 7, 0, 0, 0xe9, 0x07], a2r),
+        );
         assert_eq!(
             e,
             Err(WireError::OutOfRange {
@@ -717,16 +771,16 @@ mod tests {
     fn non_canonical_and_unknown_tags_are_malformed() {
         let a2r = Direction::AgentToRobot;
         // seq 7 written as the over-long varint [0x87, 0x00].
-        let e = Repr::decode(&keys(), a2r, &tagged(&[1, 42, 0x87, 0x00, 1], a2r));
+        let e = Repr::decode(&keys(), a2r, &tagged(&[VERSION, 42, 0x87, 0x00, 1], a2r));
         assert_eq!(e.unwrap_err().reason(), RejectReason::Malformed);
         // body tag 9 does not exist.
-        let e = Repr::decode(&keys(), a2r, &tagged(&[1, 42, 7, 9], a2r));
+        let e = Repr::decode(&keys(), a2r, &tagged(&[VERSION, 42, 7, 9], a2r));
         assert_eq!(e.unwrap_err().reason(), RejectReason::Malformed);
         // forward_mm varint over 16 bits.
         let e = Repr::decode(
             &keys(),
             a2r,
-            &tagged(&[1, 42, 7, 0, 0, 0xff, 0xff, 0x7f], a2r),
+            &tagged(&[VERSION, 42, 7, 0, 0, 0xff, 0xff, 0x7f], a2r),
         );
         assert_eq!(e.unwrap_err().reason(), RejectReason::Malformed);
     }
