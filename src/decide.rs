@@ -82,8 +82,9 @@ pub struct DecideConfig {
     pub front_range: bool,
     /// With `front_range`: also drop the hidden feet the reading sees through
     /// ([`ObstacleMemory::rule_out_hidden`]). Default false: the fan is low and passes under
-    /// seats and table tops, which also cover the bottom of the view (stop 35: 3,261 m with 9
-    /// collisions against 3,082 m with 4 without it; [`crate::range`]).
+    /// seats and table tops, which also cover the bottom of the view (stop 35, `navcam sim
+    /// drive`, 4 x 50 worlds: 3,261 m with 9 collisions against 2,938 m with 6 without it;
+    /// [`crate::range`]).
     pub front_range_clears_hidden: bool,
 }
 

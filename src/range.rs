@@ -26,10 +26,20 @@
 //!   obstacle memory. Feet seen on visible floor and stereo's points never are. It is off
 //!   because what covers the bottom of the view is often above the fan: the simulator's seats
 //!   and table tops, which the 10 cm-high fan passes under. `navcam sim drive --policy agent
-//!   --worlds 50`, seeds 1000 / 7000 / 31337 / 4242 (stop 35): without the fan 2,943 m with 5
-//!   collisions; the backup alone BACKUP_RESULT; with the ruling out as well 3,261 m with 9
-//!   (seed 4242's world 38, traced: both of its collisions were straight steps into something
-//!   the fan still read nothing of at the contact, so above its 10 cm).
+//!   --worlds 50`, seeds 1000 / 7000 / 31337 / 4242 (stop 35): without the fan
+//!   (`--no-front-range`) 2,943 m with 5 collisions; the backup alone (the default) 2,938 m
+//!   with 6; with the ruling out as well 3,261 m with 9 (measured before the opening Stop's
+//!   reading was passed on, which changed the backup's total by 2 m). Seed 4242's world 38,
+//!   traced: its two collisions (with and without the ruling out) were straight steps into
+//!   something the fan still read nothing of at the contact, so above its 10 cm.
+//!
+//! In the simulator the backup is level with no fan: every collision left there is where the
+//! fan does not look (the corridor's edges next to the robot, or above 10 cm), and the worlds
+//! are static, so the obstacle memory already holds every low box the cameras saw on the way
+//! in. What it is for is what the memory cannot hold: something that came into the blind zone
+//! after the cameras looked (a foot, a bag put down), or that the floor mask missed; the
+//! closed-loop test `tests/front_range.rs` puts a 15 cm box 0.45 m ahead of the start, where
+//! no image row shows it: without the reading the agent walks into it, with it it does not.
 //!
 //! The fan's geometry ([`Fan::PEPPER`]) is an assumption to check on the robot: the laser's
 //! origin 5.6 cm ahead of the base's centre (as ROS's naoqi_driver places it), +-30 degrees,
@@ -92,7 +102,7 @@ impl Fan {
     }
 
     /// The reading from hit points: per heading, the distance along it to the nearest of the
-    /// robot-frame points `(x, y)` inside its corridor ([`crate::memory::corridor_min`]),
+    /// robot-frame points `(x, y)` inside its corridor (as the obstacle memory measures it),
     /// capped at [`Fan::max_reading_m`].
     pub fn reading(&self, hits: impl IntoIterator<Item = (f32, f32)>) -> FreeSpace {
         let mut f = [self.max_reading_m(); 7];

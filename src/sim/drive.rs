@@ -273,7 +273,7 @@ pub struct DriveConfig {
     /// Random camera effects on the frames the policy sees.
     pub camera_effects: bool,
     /// The robot's front range sensor, read after every move and reported to the policy
-    /// ([`MoveOutcome::front_m`]); `None`: no range sensor.
+    /// ([`MoveOutcome::front`]); `None`: no range sensor.
     pub front_range: Option<Fan>,
 }
 
