@@ -532,10 +532,11 @@ impl Decider {
             }
             None => None,
         };
-        // Each heading's free distance is at most the range reading's (its nearest hit).
+        // Each heading's free distance is at most the range reading's (its nearest hit); the
+        // fan's reach (within a centimetre: millimetres on the wire) means nothing was hit.
         if let Some(r) = &self.front {
             for (h, &f) in r.iter().enumerate() {
-                if f < fan.max_reading_m() {
+                if f < fan.max_reading_m() - 0.01 {
                     let k = known.get_or_insert([FREE_CAP_M as f32; 7]);
                     k[h] = k[h].min(f);
                 }
@@ -1020,15 +1021,20 @@ mod tests {
             panic!("{d:?}")
         };
         assert!(m.turn_deg > 0, "{d:?}");
-        // The fan's maximum means nothing hit: no change.
-        dec.restart();
-        dec.note_front_range(Some(Fan::PEPPER.reading([])));
-        let d = dec.decide(&clear);
-        assert_eq!(
-            d.action,
-            Action::Move(MoveCmd::new(0, 400).unwrap()),
-            "{d:?}"
-        );
+        // The fan's maximum means nothing hit, also as the bridge sends it (1556 mm): no
+        // change, and no stereo view made of it where there is none.
+        for reading in [
+            Fan::PEPPER.reading([]),
+            [1556u16; 7].map(|mm| mm as f32 / 1000.0),
+        ] {
+            for p in [clear, only_probs] {
+                dec.restart();
+                dec.note_front_range(Some(reading));
+                let d = dec.decide(&p);
+                let mut plain = decider().with_rig(&rig);
+                assert_eq!(d, plain.decide(&p), "{reading:?}");
+            }
+        }
         // Switched off, or not a number: ignored.
         let mut off = Decider::new(DecideConfig {
             front_range: false,

@@ -2,7 +2,9 @@
 //! Pepper bridge's tests (`deploy/pepper/test_bridge.py`). For every message kind the file
 //! holds the decoded fields and the exact datagram under a fixed key; this test checks that
 //! encoding the fields gives the bytes and decoding the bytes gives the fields, and that each
-//! invalid vector is rejected for its stated reason.
+//! invalid vector is rejected for its stated reason. The file also holds Pepper's front laser
+//! readings as `navcam::range` computes them from hit points, which the bridge's own
+//! reduction must match.
 //!
 //! Regenerate (only when the format changes on purpose, with a version bump):
 //! `cargo test --test wire_vectors -- --ignored regenerate`
@@ -362,6 +364,7 @@ fn generate() -> Value {
         "version": navcam::wire::VERSION,
         "tag_len": TAG_LEN,
         "max_datagram": MAX_DATAGRAM,
+        "front_range": front_range_vectors(),
         "key_hex": hex::encode(key().as_bytes()),
         "key_derivation": {
             "agent_to_robot": "HMAC-SHA256(key, 'navcam wire v1 agent->robot')",
@@ -369,6 +372,32 @@ fn generate() -> Value {
         },
         "valid": valid,
         "invalid": bad,
+    })
+}
+
+/// Pepper's front laser as both sides reduce it (`navcam::range`, the bridge's
+/// `front_reading_mm`): the fan's reach, and hit points (base frame, metres) with the reading in
+/// whole millimetres (rounded down) that they give.
+fn front_range_vectors() -> Value {
+    let fan = navcam::range::Fan::PEPPER;
+    let cases: Vec<Vec<(f32, f32)>> = vec![
+        vec![],
+        vec![(1.0, 0.0)],
+        vec![(0.9, 0.4), (0.45, -0.1)],
+        vec![(0.3, 0.28), (1.2, -0.5), (0.7, 0.05), (5.0, 0.0)],
+    ];
+    let readings: Vec<Value> = cases
+        .into_iter()
+        .map(|hits| {
+            let mm = fan
+                .reading(hits.iter().copied())
+                .map(|m| (m * 1000.0).floor() as u32);
+            json!({"hits": hits, "reading_mm": mm})
+        })
+        .collect();
+    json!({
+        "reach_mm": (fan.max_reading_m() * 1000.0).round() as u32,
+        "readings": readings,
     })
 }
 
@@ -390,6 +419,7 @@ fn encoding_the_fields_gives_the_golden_bytes() {
     let file = load();
     let keys = LinkKeys::new(&Key::from_hex(file["key_hex"].as_str().unwrap()).unwrap());
     assert_eq!(file["max_datagram"], MAX_DATAGRAM);
+    assert_eq!(file["front_range"], front_range_vectors());
     let valid = file["valid"].as_array().unwrap();
     assert_eq!(valid.len(), messages().len());
     for v in valid {

@@ -63,6 +63,15 @@ class GoldenVectors(unittest.TestCase):
         self.assertEqual(self.v["max_datagram"], nb.MAX_DATAGRAM)
         self.assertEqual(self.v["tag_len"], nb.TAG_LEN)
         self.assertEqual(self.v["version"], nb.VERSION)
+        self.assertEqual(self.v["front_range"]["reach_mm"], nb.FRONT_REACH_MM)
+
+    def test_the_front_laser_reading_matches_the_rust_side(self):
+        for case in self.v["front_range"]["readings"]:
+            got = nb.front_reading_mm([tuple(h) for h in case["hits"]])
+            # Rust rounds in f32, the bridge in double precision: within a millimetre.
+            self.assertTrue(all(abs(a - b) <= 1 for a, b in zip(got, case["reading_mm"])),
+                            (case, got))
+            self.assertEqual(len(got), 7)
 
     def test_every_valid_vector_decodes_and_encodes_back(self):
         kinds = set()
