@@ -538,6 +538,14 @@ impl Decider {
             for (h, &f) in r.iter().enumerate() {
                 if f < fan.max_reading_m() - 0.01 {
                     let k = known.get_or_insert([FREE_CAP_M as f32; 7]);
+                    if f < k[h] {
+                        log::debug!(
+                            "front range: heading {} deg free {:.2} m (obstacle memory: {:.2} m)",
+                            HEADINGS_DEG[h],
+                            f,
+                            k[h]
+                        );
+                    }
                     k[h] = k[h].min(f);
                 }
             }
