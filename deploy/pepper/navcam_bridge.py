@@ -685,6 +685,8 @@ FRONT_LASER_KEYS = [
     for i in range(1, 16) for axis in ("X", "Y")
 ]
 FRONT_LASER_X_M = 0.056
+# Segments nearer than this to the laser are taken as no echo (a laser that is off reads 0).
+FRONT_LASER_MIN_M = 0.02
 # The farthest reading navcam's decider uses: the laser's origin plus its 1.5 m range
 # (navcam::range::Fan::PEPPER.max_reading_m()); it means "nothing hit in this corridor".
 FRONT_REACH_MM = 1556
@@ -737,10 +739,12 @@ class AlMotionMotor(object):
         have it (a robot without the laser, a NAOqi that does not publish it)."""
         try:
             v = self.memory.getListData(FRONT_LASER_KEYS)
+            # A segment at the laser itself (0, 0) is no echo, not an obstacle: dropped.
             points = [
                 (float(v[i]) + FRONT_LASER_X_M, float(v[i + 1]))
                 for i in range(0, len(FRONT_LASER_KEYS), 2)
                 if v[i] is not None and v[i + 1] is not None
+                and math.hypot(float(v[i]), float(v[i + 1])) >= FRONT_LASER_MIN_M
             ]
         except Exception as e:
             self.log("front laser not readable: %s" % e)

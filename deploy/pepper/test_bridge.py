@@ -431,6 +431,12 @@ class AlMotionAdapter(unittest.TestCase):
         # Nothing within reach: every heading at the reach.
         self.memory.set_front_laser([(5.0, 0.0)] * 15)
         self.assertEqual(self.motor.front_range_mm(), [nb.FRONT_REACH_MM] * 7)
+        # Segments at the laser itself are no echo, not an obstacle 6 cm ahead; all of them
+        # so: no reading at all.
+        self.memory.set_front_laser([(0.0, 0.0)] * 7 + [(0.6, 0.0)] + [(0.0, 0.0)] * 7)
+        self.assertEqual(self.motor.front_range_mm()[3], 656)
+        self.memory.set_front_laser([(0.0, 0.0)] * 15)
+        self.assertIsNone(self.motor.front_range_mm())
 
     def test_an_asleep_robot_or_disabled_protection_refuses(self):
         self.motion.awake = False
