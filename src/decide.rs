@@ -810,10 +810,10 @@ impl Decider {
     }
 }
 
-/// `p` with the obstacle memory's free distances `mem` (and the robot's front range reading,
-/// merged into its straight heading) merged into the stereo view: each heading keeps the
-/// shorter, and the nearest obstacle in the path is the nearer of the two. Without stereo
-/// the memory stands alone (it vouches for no floor: `seen_free` is 0).
+/// `p` with the obstacle memory's free distances `mem` (each heading already capped by the
+/// robot's front range reading) merged into the stereo view: each heading keeps the shorter,
+/// and the nearest obstacle in the path is the nearer of the two. Without stereo the memory
+/// stands alone (it vouches for no floor: `seen_free` is 0).
 fn with_memory(p: &Perception, mem: FreeSpace) -> Perception {
     let cap = FREE_CAP_M as f32;
     let mem_nearest = (mem[3] < cap).then_some(mem[3]);

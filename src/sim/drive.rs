@@ -193,11 +193,7 @@ pub fn fan_reading(world: &World, pose: &Pose, fan: &Fan) -> crate::nav::FreeSpa
         .blockers
         .iter()
         .filter(|b| b.z[0] <= h && b.z[1] >= h)
-        .filter(|b| {
-            let dx = (b.lo[0] - origin[0]).max(origin[0] - b.hi[0]).max(0.0);
-            let dy = (b.lo[1] - origin[1]).max(origin[1] - b.hi[1]).max(0.0);
-            dx.hypot(dy) <= reach
-        })
+        .filter(|b| b.box_distance(origin) <= reach)
         .collect();
     let n = (2.0 * fan.half_angle_deg).round() as i32;
     let hits = (0..=n).filter_map(|k| {

@@ -126,6 +126,16 @@ pub struct Blocker {
     pub z: [f64; 2],
 }
 
+impl Blocker {
+    /// Distance from `p` to the blocker's bounding box (0 inside it): a cheap lower bound of
+    /// the distance to its footprint, for skipping far blockers.
+    pub fn box_distance(&self, p: [f64; 2]) -> f64 {
+        let dx = (self.lo[0] - p[0]).max(p[0] - self.hi[0]).max(0.0);
+        let dy = (self.lo[1] - p[1]).max(p[1] - self.hi[1]).max(0.0);
+        dx.hypot(dy)
+    }
+}
+
 /// A ceiling light.
 #[derive(Clone, Copy, Debug)]
 pub struct Light {
@@ -536,9 +546,7 @@ impl World {
     pub fn clearance(&self, p: [f64; 2]) -> f64 {
         let mut best = f64::INFINITY;
         for b in &self.blockers {
-            let dx = (b.lo[0] - p[0]).max(p[0] - b.hi[0]).max(0.0);
-            let dy = (b.lo[1] - p[1]).max(p[1] - b.hi[1]).max(0.0);
-            if dx.hypot(dy) < best {
+            if b.box_distance(p) < best {
                 best = best.min(b.fp.distance(p));
             }
         }
@@ -613,11 +621,7 @@ impl World {
         let near: Vec<&Blocker> = self
             .blockers
             .iter()
-            .filter(|b| {
-                let dx = (b.lo[0] - o[0]).max(o[0] - b.hi[0]).max(0.0);
-                let dy = (b.lo[1] - o[1]).max(o[1] - b.hi[1]).max(0.0);
-                dx.hypot(dy) <= reach
-            })
+            .filter(|b| b.box_distance(o) <= reach)
             .collect();
         let mut out = [0f32; 7];
         for (k, &deg) in HEADINGS_DEG.iter().enumerate() {
@@ -643,9 +647,7 @@ impl World {
         let mut hit = false;
         let reach = dist + r;
         for b in &self.blockers {
-            let dx = (b.lo[0] - p[0]).max(p[0] - b.hi[0]).max(0.0);
-            let dy = (b.lo[1] - p[1]).max(p[1] - b.hi[1]).max(0.0);
-            if dx.hypot(dy) > reach {
+            if b.box_distance(p) > reach {
                 continue;
             }
             if let Some(t) = b.fp.disc_sweep_hit(p, dir, r)
