@@ -38,7 +38,7 @@
 //! are static, so the obstacle memory already holds every low box the cameras saw on the way
 //! in. What it is for is what the memory cannot hold: something that came into the blind zone
 //! after the cameras looked (a foot, a bag put down), or that the floor mask missed; the
-//! closed-loop test `tests/front_range.rs` puts a 15 cm box 0.45 m ahead of the start, where
+//! closed-loop test `tests/it/front_range.rs` puts a 15 cm box 0.45 m ahead of the start, where
 //! no image row shows it: without the reading the agent walks into it, with it it does not.
 //!
 //! The fan's geometry ([`Fan::PEPPER`]) is an assumption to check on the robot: the laser's

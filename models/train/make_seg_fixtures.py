@@ -1,5 +1,5 @@
 """Writes the fixtures that check `crate::segment`'s geometry against `letterbox.py`
-(`tests/segment.rs`): for one committed simulator frame and one odd-sized portrait crop of it,
+(`tests/it/segment.rs`): for one committed simulator frame and one odd-sized portrait crop of it,
 the letterboxed 96x96 uint8 square (the product input), and the mask `prob_to_mask` makes from a synthetic 24x24
 probability grid (stored as an 8-bit PNG, probability = v / 255).
 

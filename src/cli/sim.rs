@@ -163,6 +163,12 @@ struct DriveArgs {
     /// the front laser fan reads: `navcam::range`).
     #[arg(long)]
     no_front_range: bool,
+    /// After each move, the chance (0..1) that a low box is put down 0.30-0.60 m ahead of the
+    /// robot, under its cameras' view (something dropped or a pet lying down at its feet):
+    /// only the front range sensor or a collision can find it. The summary counts them and
+    /// the collisions with them.
+    #[arg(long, default_value_t = 0.0)]
+    intruders: f64,
     /// Only drive world number I of the run (the same world as in a full run).
     #[arg(long)]
     only: Option<u64>,
@@ -283,11 +289,15 @@ fn run_drive(a: DriveArgs) -> anyhow::Result<ExitCode> {
     if a.step <= 0.0 || a.step > 1.0 {
         bail!("--step {} m is outside (0, 1]", a.step);
     }
+    if !(0.0..=1.0).contains(&a.intruders) {
+        bail!("--intruders {} is not a chance in [0, 1]", a.intruders);
+    }
     let rig = a.camera.rig(320, 240).scaled_to(a.size.0, a.size.1);
     let dc = DriveConfig {
         moves: a.moves,
         camera_effects: !a.clean,
         front_range: (!a.no_front_range).then_some(navcam::range::Fan::PEPPER),
+        intruders: a.intruders,
     };
     let mut agent_cfg = match &a.config {
         Some(p) => navcam::config::Config::load(p)?,
@@ -379,21 +389,36 @@ fn run_drive(a: DriveArgs) -> anyhow::Result<ExitCode> {
         rows.push(r?);
     }
     rows.sort_by_key(|r| r.0);
+    let intruders = |st: &DriveStats| {
+        if dc.intruders > 0.0 {
+            format!(
+                ", intruders {} (collisions with them {})",
+                st.intruders, st.intruder_collisions
+            )
+        } else {
+            String::new()
+        }
+    };
     let mut total = DriveStats::default();
     for (i, desc, st) in &rows {
         println!(
-            "world {i}: distance {:.2} m, collisions {}, mean distance between collisions {:.2} m, moves {}  ({desc})",
-            st.distance_m, st.collisions, st.mean_distance_between_collisions_m, st.moves
+            "world {i}: distance {:.2} m, collisions {}, mean distance between collisions {:.2} m, moves {}{}  ({desc})",
+            st.distance_m,
+            st.collisions,
+            st.mean_distance_between_collisions_m,
+            st.moves,
+            intruders(st)
         );
         total.add(st);
     }
     println!(
-        "total ({} worlds): distance {:.2} m, collisions {}, mean distance between collisions {:.2} m, moves {}",
+        "total ({} worlds): distance {:.2} m, collisions {}, mean distance between collisions {:.2} m, moves {}{}",
         rows.len(),
         total.distance_m,
         total.collisions,
         total.mean_distance_between_collisions_m,
-        total.moves
+        total.moves,
+        intruders(&total)
     );
     println!("{}", serde_json::to_string(&total)?);
     Ok(ExitCode::SUCCESS)

@@ -45,7 +45,7 @@
 //! not-floor labels ~99 % precise, but almost no floor labels: the simulator's floors carry
 //! little texture under its camera noise, so neither SGM (floor disparity off by > 0.5 px on
 //! most floor pixels) nor the plane check confirms them. On a well-textured rendered floor
-//! (`tests/pseudo_label.rs`) both classes come out >= 99 % precise.
+//! (`tests/it/pseudo_label.rs`) both classes come out >= 99 % precise.
 //!
 //! [`label_session`] runs it over a whole session directory and writes, per pair that passes,
 //! `OUT/SEQ.pseudo.png` with a copy of the left image beside it (`OUT/SEQ.left.jpg|png`, bytes

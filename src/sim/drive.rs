@@ -12,7 +12,7 @@ use crate::clock::{Clock, ManualClock};
 use crate::nav::{HEADINGS_DEG, Label, MoveCmd, PEPPER_FOOTPRINT_M, best_turn, heading_index};
 use crate::range::Fan;
 use crate::rig::Rig;
-use crate::sim::geom::Pose;
+use crate::sim::geom::{Footprint, Pose};
 use crate::sim::render::{Appearance, GroundTruth, Renderer};
 use crate::sim::world::World;
 use crate::sim::{SimError, mix_seed};
@@ -247,6 +247,10 @@ pub struct DriveStats {
     /// lower bound.
     pub mean_distance_between_collisions_m: f64,
     pub moves: u64,
+    /// Intruders put down in the robot's blind zone ([`DriveConfig::intruders`]).
+    pub intruders: u64,
+    /// Collisions whose contact was with an intruder (also counted in `collisions`).
+    pub intruder_collisions: u64,
 }
 
 impl DriveStats {
@@ -258,6 +262,8 @@ impl DriveStats {
         self.distance_m += o.distance_m;
         self.collisions += o.collisions;
         self.moves += o.moves;
+        self.intruders += o.intruders;
+        self.intruder_collisions += o.intruder_collisions;
         self.finish();
     }
 }
@@ -271,6 +277,67 @@ pub struct DriveConfig {
     /// The robot's front range sensor, read after every move and reported to the policy
     /// ([`MoveOutcome::front`]); `None`: no range sensor.
     pub front_range: Option<Fan>,
+    /// The chance, after each move, that something is put down where the robot's cameras
+    /// cannot see it ([`place_intruder`]: a bag or a sleeping pet at its feet, in the blind zone
+    /// under the view), before the range sensor reads. 0: the world stays as generated. Drawn
+    /// from a random stream of its own, so a run with 0 is the run without the option.
+    pub intruders: f64,
+}
+
+/// The nearest an intruder's footprint comes to the robot's centre, metres: 6 cm in front of
+/// Pepper's 0.48 m footprint.
+pub const INTRUDER_NEAR_M: f64 = 0.30;
+/// The farthest point of an intruder ahead of the robot's centre, metres. With the product's
+/// camera (0.95 m up, pitched 25 deg down) a 25 cm box whose far edge is this near stays under
+/// the view; [`place_intruder`] checks each placement against the rendered view anyway.
+pub const INTRUDER_FAR_M: f64 = 0.60;
+
+/// Puts a low box (12-25 cm tall, 16-30 cm deep, 20-34 cm wide) on the floor 0.30-0.60 m ahead of `pose` and
+/// within 0.2 m of its path, clear of every other blocker by 5 cm, where the left camera does
+/// not see it: a placement is kept only if the ground truth of the view from `pose` is the same
+/// pixel for pixel with and without it. Tries up to eight placements; returns the box's
+/// footprint, or `None` (and `world` unchanged) if none fitted.
+pub fn place_intruder(
+    world: &mut World,
+    pose: &Pose,
+    renderer: &mut Renderer,
+    rng: &mut Pcg64Mcg,
+) -> Option<Footprint> {
+    let [fx, fy] = pose.dir();
+    let (lx, ly) = (-fy, fx);
+    let app = Appearance::clean();
+    let mut frame = StereoFrame::default();
+    let mut before = GroundTruth::default();
+    let mut after = GroundTruth::default();
+    renderer.render(world, pose, &app, &mut frame, &mut before);
+    for _ in 0..8 {
+        // Depth (along the path) 16-30 cm, so that it fits between the near and far bounds.
+        let half: [f64; 2] = [rng.random_range(0.08..0.15), rng.random_range(0.10..0.17)];
+        let height = rng.random_range(0.12..0.25);
+        let reach = half[0].hypot(half[1]);
+        // Box-aligned with the robot: its near face at distance `ahead - half[0]`.
+        let ahead = rng.random_range(INTRUDER_NEAR_M + half[0]..=INTRUDER_FAR_M - half[0]);
+        let side = rng.random_range(-0.2..=0.2);
+        let c = [
+            pose.x + fx * ahead + lx * side,
+            pose.y + fy * ahead + ly * side,
+        ];
+        if world.grid.room_at(c[0], c[1]).is_none() || world.clearance(c) < reach + 0.05 {
+            continue;
+        }
+        let mats = [rng.random_range(0..world.materials.len().max(1)) as u16; 3];
+        let mut w = world.clone();
+        w.add_box(c, half, (0.0, height), pose.yaw_deg.to_radians(), mats);
+        w.finish();
+        renderer.render(&w, pose, &app, &mut frame, &mut after);
+        if after.class != before.class || after.floor != before.floor {
+            continue;
+        }
+        let fp = Footprint::rect(c, half, pose.yaw_deg.to_radians());
+        *world = w;
+        return Some(fp);
+    }
+    None
 }
 
 /// Drives `policy` for `cfg.moves` moves in `world` from `start`. Every move renders the pair
@@ -290,14 +357,18 @@ pub fn drive_world(
     let mut pose = start;
     let mut stats = DriveStats::default();
     let rig = renderer.rig().clone();
-    policy.begin(cfg.front_range.map(|fan| fan_reading(world, &pose, &fan)));
+    // The world changes only when intruders are put down: copied on the first.
+    let mut world = std::borrow::Cow::Borrowed(world);
+    let mut intruder_rng = Pcg64Mcg::seed_from_u64(mix_seed(seed, 0x494e_5452));
+    let mut intruders: Vec<Footprint> = Vec::new();
+    policy.begin(cfg.front_range.map(|fan| fan_reading(&world, &pose, &fan)));
     for k in 0..cfg.moves {
         let app = if cfg.camera_effects {
             Appearance::random(&mut rng)
         } else {
             Appearance::clean()
         };
-        renderer.render(world, &pose, &app, &mut frame, &mut gt);
+        renderer.render(&world, &pose, &app, &mut frame, &mut gt);
         frame.seq = k;
         frame.t_left_us = clock.now_us();
         frame.t_right_us = frame.t_left_us;
@@ -316,10 +387,27 @@ pub fn drive_world(
             policy: policy.name().to_string(),
             reason: format!("invalid move {cmd:?}: {reason}"),
         })?;
-        let mut out = execute_move(world, &pose, &cmd);
+        let mut out = execute_move(&world, &pose, &cmd);
+        let contact = [out.pose.x, out.pose.y];
+        let hit_intruder = out.collided
+            && intruders
+                .iter()
+                .any(|fp| fp.distance(contact) <= PEPPER_FOOTPRINT_M / 2.0 + 0.01);
+        if hit_intruder {
+            log::debug!("move {k}: the collision is with an intruder");
+        }
+        stats.intruder_collisions += u64::from(hit_intruder);
+        if cfg.intruders > 0.0 && intruder_rng.random_bool(cfg.intruders.min(1.0)) {
+            if let Some(fp) = place_intruder(world.to_mut(), &out.pose, renderer, &mut intruder_rng)
+            {
+                log::debug!("move {k}: an intruder put down at {fp:?}");
+                intruders.push(fp);
+                stats.intruders += 1;
+            }
+        }
         out.front = cfg
             .front_range
-            .map(|fan| fan_reading(world, &out.pose, &fan));
+            .map(|fan| fan_reading(&world, &out.pose, &fan));
         log::debug!(
             "move {k}: {cmd:?} from ({:.2}, {:.2}, {:.0} deg): travelled {:.2} m{}",
             pose.x,
@@ -410,6 +498,48 @@ mod tests {
     }
 
     #[test]
+    fn an_intruder_lands_under_the_view_in_the_path_and_only_the_fan_sees_it() {
+        let rig = Rig::ideal(160, 120, 61.0, 0.05, 0.95, 25.0);
+        let mut r = Renderer::new(&rig);
+        let fan = Fan::PEPPER;
+        let mut placed = 0;
+        for seed in 0..6u64 {
+            let mut w =
+                World::from_plan(0, vec![(Rect::new(0.0, 0.0, 6.0, 4.0), false)], vec![], 0.1);
+            w.finish();
+            let pose = Pose::new(1.5, 2.0, 20.0 * seed as f64);
+            let app = Appearance::clean();
+            let (mut f, mut before, mut after) = (
+                StereoFrame::default(),
+                GroundTruth::default(),
+                GroundTruth::default(),
+            );
+            r.render(&w, &pose, &app, &mut f, &mut before);
+            let blockers = w.blockers.len();
+            let mut rng = Pcg64Mcg::seed_from_u64(seed);
+            let Some(fp) = place_intruder(&mut w, &pose, &mut r, &mut rng) else {
+                continue;
+            };
+            placed += 1;
+            assert_eq!(w.blockers.len(), blockers + 1);
+            // Its footprint lies 0.30-0.60 m ahead, clear of the robot.
+            let d = fp.distance([pose.x, pose.y]);
+            assert!((INTRUDER_NEAR_M - 1e-6..INTRUDER_FAR_M).contains(&d), "{d}");
+            // The cameras' view is unchanged: the same floor and classes in every pixel.
+            r.render(&w, &pose, &app, &mut f, &mut after);
+            assert_eq!(after.floor, before.floor);
+            assert_eq!(after.class, before.class);
+            // The fan reads it in the corridors it stands in, nearer than the fan's reach.
+            let reading = fan_reading(&w, &pose, &fan);
+            assert!(reading[3] < INTRUDER_FAR_M as f32 + 0.05, "{reading:?}");
+            // And walking 0.5 m ahead runs into it.
+            let out = execute_move(&w, &pose, &MoveCmd::new(0, 500).unwrap());
+            assert!(out.collided, "{out:?}");
+        }
+        assert!(placed >= 4, "only {placed} of 6 placed");
+    }
+
+    #[test]
     fn oracle_drives_without_collisions_and_beats_random() {
         let cfg = WorldConfig {
             floor_res: 64,
@@ -423,6 +553,7 @@ mod tests {
             moves: 60,
             camera_effects: false,
             front_range: None,
+            intruders: 0.0,
         };
         let clock = ManualClock::new();
         let mut oracle_total = DriveStats::default();

@@ -1,8 +1,7 @@
 //! `navcam disparity` as a whole binary: PFM orientation and values on a synthetic pair, the
 //! JSON report, colour PNG output, rectification with a calibration file, and clear errors.
 
-#[path = "stereo_common/mod.rs"]
-mod common;
+use crate::stereo_common as common;
 
 use std::process::Command;
 

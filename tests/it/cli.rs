@@ -1,6 +1,6 @@
 //! Whole-binary tests of the small commands (`config`), with the real binary.
 
-mod common;
+use crate::common;
 
 use common::navcam;
 

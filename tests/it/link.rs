@@ -3,7 +3,7 @@
 //! exactly-once execution from the simulator's JSON log, the watchdog stop of a killed sender,
 //! and that forged, replayed, reflected, truncated and stale datagrams are rejected by reason.
 
-mod common;
+use crate::common;
 
 use common::navcam;
 use navcam::link::wallclock_seq_base;

@@ -3,7 +3,7 @@
 //! disk (`/dev/full`) stops the recording cleanly; exports from several sessions are split by
 //! time blocks and balanced; the doctor reports missing cameras and a live robot link.
 
-mod common;
+use crate::common;
 
 use common::navcam;
 use navcam::session::SessionReader;

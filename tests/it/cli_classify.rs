@@ -1,7 +1,7 @@
 //! Whole-binary tests of `navcam classify` and `navcam eval` on the committed stand-in model and
 //! held-out stand-in masks (synthetic; see tests/data/README.md).
 
-mod common;
+use crate::common;
 
 use common::data;
 

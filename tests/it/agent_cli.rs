@@ -4,7 +4,7 @@
 //! (its JSON line, and no allocation per frame outside the networks), and the errors a
 //! misconfigured run gives.
 
-mod common;
+use crate::common;
 
 use common::navcam;
 use serde_json::Value;

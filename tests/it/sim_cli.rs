@@ -6,7 +6,7 @@ use navcam::sim::dataset::SampleRecord;
 use navcam::source::{FrameSource, StereoFrame};
 use std::path::Path;
 
-mod common;
+use crate::common;
 
 fn navcam(args: &[&str]) -> std::process::Output {
     common::navcam().args(args).output().expect("run navcam")

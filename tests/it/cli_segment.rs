@@ -5,7 +5,7 @@
 //! "Motorcycle"), also stored upright with an EXIF orientation tag, and the default marks little
 //! floor in real photographs that show none.
 
-mod common;
+use crate::common;
 
 use common::{data, repo};
 use navcam::imageio::read_gray;

@@ -14,7 +14,7 @@ use navcam::source::{FrameSource, StereoFrame};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-mod common;
+use crate::common;
 
 /// The bundled walk's first `n` pairs and its rig.
 fn walk(n: usize) -> (Vec<StereoFrame>, navcam::rig::Rig) {

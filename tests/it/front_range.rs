@@ -17,7 +17,7 @@ use navcam::sim::render::Renderer;
 use navcam::sim::world::{World, WorldConfig};
 use rand::SeedableRng;
 
-mod common;
+use crate::common;
 
 fn agent(rig: &Rig) -> AgentPolicy {
     let mut cfg = Config::default();
@@ -54,6 +54,7 @@ fn drive(world: &World, start: Pose, fan: Option<Fan>, rig: &Rig) -> DriveStats 
         moves: 3,
         camera_effects: false,
         front_range: fan,
+        intruders: 0.0,
     };
     let mut policy = agent(rig);
     drive_world(

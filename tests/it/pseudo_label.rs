@@ -2,11 +2,9 @@
 //! against ground truth: on a rendered, well-textured scene (floor, boxes, a wall) and on a
 //! committed simulator session with camera effects (JPEG, noise, blur, vertical misalignment).
 
-#[path = "stereo_common/mod.rs"]
-mod common;
+use crate::stereo_common as common;
 // How to start the binary (through `NAVCAM_BIN_RUNNER` under qemu).
-#[path = "common/mod.rs"]
-mod bin;
+use crate::common as bin;
 
 use navcam::dataset::pseudo::{FLOOR, OTHER, PseudoLabeler, PseudoParams, TruthCounts, UNKNOWN};
 use navcam::image::{Gray, Rgb, gray_to_rgb};

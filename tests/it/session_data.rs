@@ -14,7 +14,7 @@ const SESSIONS: [&str; 5] = [
     "sim-stereo-truth",
 ];
 
-mod common;
+use crate::common;
 
 fn dir(name: &str) -> std::path::PathBuf {
     common::data("sessions").join(name)

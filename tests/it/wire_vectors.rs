@@ -7,7 +7,7 @@
 //! reduction must match.
 //!
 //! Regenerate (only when the format changes on purpose, with a version bump):
-//! `cargo test --test wire_vectors -- --ignored regenerate`
+//! `cargo test --test it -- --ignored wire_vectors::regenerate`
 
 use navcam::nav::MoveCmd;
 use navcam::wire::{
@@ -360,7 +360,7 @@ fn generate() -> Value {
         .collect();
     json!({
         "about": "navcam wire protocol golden vectors; see src/wire/mod.rs for the layout. \
-                  Regenerate with: cargo test --test wire_vectors -- --ignored regenerate",
+                  Regenerate with: cargo test --test it -- --ignored wire_vectors::regenerate",
         "version": navcam::wire::VERSION,
         "tag_len": TAG_LEN,
         "max_datagram": MAX_DATAGRAM,
@@ -406,7 +406,7 @@ fn load() -> Value {
     serde_json::from_str(&text).expect("valid JSON")
 }
 
-/// The generator: `cargo test --test wire_vectors -- --ignored regenerate`.
+/// The generator: `cargo test --test it -- --ignored wire_vectors::regenerate`.
 #[test]
 #[ignore = "writes tests/data/wire_vectors.json; run on purpose"]
 fn regenerate() {

@@ -2,7 +2,7 @@
 //! of `navcam demo` (and holds the replay until Resume); `navcam capture --labels web` takes
 //! its labels from the page's endpoints.
 
-mod common;
+use crate::common;
 
 use common::navcam;
 use serde_json::Value;

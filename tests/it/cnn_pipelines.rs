@@ -6,7 +6,7 @@
 //! the pipelines compute, and wrong, corrupt or missing models and missing images give errors
 //! that name what was wrong.
 
-mod common;
+use crate::common;
 
 use common::data;
 use navcam::cnn::{CnnError, CnnPipeline, InputKind};

@@ -2,8 +2,7 @@
 //! for both cameras of the rig (tests/common), then matched, the floor fitted, the free distance
 //! per heading and the nearest obstacle compared with the scene's geometry.
 
-#[path = "stereo_common/mod.rs"]
-mod common;
+use crate::stereo_common as common;
 
 use common::{SceneBox, render, true_free};
 use navcam::nav::HEADINGS_DEG;

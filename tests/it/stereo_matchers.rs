@@ -4,8 +4,7 @@
 //! uniform views (a covered lens, a flat pair) matching nothing, and the second look at a
 //! denoised copy of a faint, noisy pair.
 
-#[path = "stereo_common/mod.rs"]
-mod common;
+use crate::stereo_common as common;
 
 use navcam::image::FloatMap;
 use navcam::stereo::eval::{Scores, score};
