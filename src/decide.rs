@@ -86,6 +86,11 @@ pub struct DecideConfig {
     /// drive`, 4 x 50 worlds: 3,261 m with 9 collisions against 2,938 m with 6 without it;
     /// [`crate::range`]).
     pub front_range_clears_hidden: bool,
+    /// With `front_range` and `memory`: what the reading hits goes into the obstacle memory
+    /// as seen points ([`ObstacleMemory::observe_range`]), so that a box the laser found at
+    /// the robot's feet still stops a step after a turn has taken it out of the fan. Default
+    /// true (stop 36: `navcam sim drive --intruders`, boxes put down in the blind zone).
+    pub front_range_memory: bool,
 }
 
 impl Default for DecideConfig {
@@ -107,6 +112,7 @@ impl Default for DecideConfig {
             memory_stereo_m: 1.2,
             front_range: true,
             front_range_clears_hidden: false,
+            front_range_memory: true,
         }
     }
 }
@@ -527,6 +533,9 @@ impl Decider {
                 }
                 if let (Some(r), true) = (&self.front, self.cfg.front_range_clears_hidden) {
                     mem.rule_out_hidden(self.odo, &fan, r);
+                }
+                if let (Some(r), true) = (&self.front, self.cfg.front_range_memory) {
+                    mem.observe_range(self.odo, &fan.hit_points(r));
                 }
                 Some(mem.free_space(self.odo))
             }
@@ -1010,14 +1019,32 @@ mod tests {
             let mut dec = decider().with_rig(&rig);
             dec.note_front_range(Some(Fan::PEPPER.reading([(0.42, 0.1)])));
             let d = dec.decide(&p);
+            // At 0.42 m: the reading's own distance, or the obstacle memory's point made of it
+            // (`Fan::hit_points`), which lies within a few centimetres of the hit.
             assert!(
-                matches!(d.reason, Reason::ObstacleAhead { distance_m } if (distance_m - 0.42).abs() < 1e-6)
+                matches!(d.reason, Reason::ObstacleAhead { distance_m } if (distance_m - 0.42).abs() < 0.03)
                     && d.is_stop(),
                 "{name}: {d:?}"
             );
-            // The reading belongs to the pose it was taken at: after a turn it is gone.
+            // The reading belongs to the pose it was taken at: after a turn it is gone. The box
+            // is still 0.41 m ahead, 0.12 m right of the path, and the obstacle memory's point
+            // of it keeps the robot from stepping in; without that memory nothing does.
             dec.note_move_done(MoveCmd::new(30, 0).unwrap(), 0.0);
             let d = dec.decide(&p);
+            assert!(
+                !matches!(d.action, Action::Move(m) if m.turn_deg == 0 && m.forward_mm > 0),
+                "{name}: {d:?}"
+            );
+            let mut forgetful = Decider::new(DecideConfig {
+                front_range_memory: false,
+                ..DecideConfig::default()
+            })
+            .unwrap()
+            .with_rig(&rig);
+            forgetful.note_front_range(Some(Fan::PEPPER.reading([(0.42, 0.1)])));
+            assert!(forgetful.decide(&p).is_stop(), "{name}");
+            forgetful.note_move_done(MoveCmd::new(30, 0).unwrap(), 0.0);
+            let d = forgetful.decide(&p);
             assert!(!d.is_stop(), "{name}: {d:?}");
         }
         // 0.7 m ahead on the right of the path, inside the stop distance plus the clearance:
@@ -1114,12 +1141,10 @@ mod tests {
 
     #[test]
     fn an_obstacle_stereo_saw_is_remembered_after_the_turn_away_from_it() {
-        use crate::memory::{BoundaryFinder, test_mask};
         let rig = Rig::default();
-        let finder = BoundaryFinder::new(&rig, MemoryParams::default());
         // The floor mask shows floor everywhere (a table top over visible floor): only stereo
         // sees the obstacle, 0.45 m ahead across the middle corridors.
-        let open = finder.find(&test_mask(&rig, |_, _| false));
+        let open = open_floor(&rig);
         let first = Perception {
             probs: probs(0.05, 0.9, 0.03, 0.02),
             stereo: stereo([2.0, 2.0, 0.45, 0.45, 0.45, 2.0, 2.0]),
@@ -1146,16 +1171,66 @@ mod tests {
             assert!(t.abs() >= 20, "{d:?}");
             dec.note_move_done(MoveCmd::new(t as i32, 0).unwrap(), 0.0);
             let d = dec.decide(&after);
-            let ahead = match d.action {
-                Action::Move(m) if m.turn_deg == 0 => m.forward_mm,
-                _ => 0,
-            };
+            let ahead = straight_step_mm(&d);
             if with_memory {
                 // The obstacle's near edge is now 0.39-0.42 m ahead, 0.15-0.23 m to the side:
                 // inside the path of Pepper's 0.48 m footprint.
                 assert!(ahead < 100, "walks into its side: {d:?}");
             } else {
                 assert_eq!(ahead, 400, "forgets it without memory: {d:?}");
+            }
+        }
+    }
+
+    /// How far a decision walks straight ahead (0 for a turn or a stop).
+    fn straight_step_mm(d: &Decision) -> u16 {
+        match d.action {
+            Action::Move(m) if m.turn_deg == 0 => m.forward_mm,
+            _ => 0,
+        }
+    }
+
+    /// The floor boundary of a view that shows floor everywhere.
+    fn open_floor(rig: &Rig) -> Option<crate::memory::FloorBoundary> {
+        use crate::memory::{BoundaryFinder, test_mask};
+        BoundaryFinder::new(rig, MemoryParams::default()).find(&test_mask(rig, |_, _| false))
+    }
+
+    #[test]
+    fn what_the_laser_hit_is_remembered_after_the_turn_away_from_it() {
+        let rig = Rig::default();
+        // Neither camera sees anything: a box in the blind zone, 0.35 m ahead, that only the
+        // front laser hits.
+        let open = open_floor(&rig);
+        let p = Perception {
+            probs: probs(0.05, 0.9, 0.03, 0.02),
+            stereo: stereo([2.0; 7]),
+            boundary: open,
+        };
+        for remember in [true, false] {
+            let mut dec = Decider::new(DecideConfig {
+                front_range_memory: remember,
+                ..DecideConfig::default()
+            })
+            .unwrap()
+            .with_rig(&rig);
+            dec.note_front_range(Some(Fan::PEPPER.reading([(0.35, 0.0)])));
+            let d = dec.decide(&p);
+            let Action::Stop {
+                then_turn_deg: Some(t),
+            } = d.action
+            else {
+                panic!("stops for the box: {d:?}")
+            };
+            dec.note_move_done(MoveCmd::new(t as i32, 0).unwrap(), 0.0);
+            // After the turn the box is beside the robot, out of the fan: nothing hit.
+            dec.note_front_range(Some(Fan::PEPPER.reading([])));
+            let d = dec.decide(&p);
+            let ahead = straight_step_mm(&d);
+            if remember {
+                assert!(ahead < 100, "walks into its side: {d:?}");
+            } else {
+                assert_eq!(ahead, 400, "forgets it without the memory: {d:?}");
             }
         }
     }

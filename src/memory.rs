@@ -347,6 +347,17 @@ impl ObstacleMemory {
         }
     }
 
+    /// Stores what the robot's front range reading, taken at `pose`, hit: `points`, the
+    /// robot-frame points [`crate::range::Fan::hit_points`] makes of it, as seen points. The
+    /// reading itself holds only until the robot moves; the points keep what the laser found
+    /// at the robot's feet once a turn has taken it out of the fan (a box the cameras never
+    /// saw).
+    pub fn observe_range(&mut self, pose: Pose, points: &[(f32, f32)]) {
+        for &(x, y) in points {
+            self.remember(pose, x, y, false);
+        }
+    }
+
     /// Stores the robot-frame point `(x, y)` seen from `pose`, unless a remembered point is
     /// within `merge_m` (which then stays hidden only if both are); when full, the point
     /// farthest from the robot makes room.

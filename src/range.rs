@@ -17,6 +17,14 @@
 //!   so an obstacle the cameras cannot see (in the blind zone at the robot's feet, or too plain
 //!   for stereo) stops the robot, turns it or shortens its step like one the cameras saw; a
 //!   heading the fan covers only in part is never made freer by it;
+//! - **memory** (`[decide] front_range_memory`, on): what the reading hits goes into the
+//!   obstacle memory ([`crate::memory`]) as points ([`Fan::hit_points`]: the wire has only the
+//!   corridor distances, so each hit heading gets the point across its corridor that the other
+//!   readings agree with), so that it still stops a step once a turn has taken it out of the
+//!   fan. Without it, a box the laser found at the robot's feet was forgotten with the next
+//!   reading: `navcam sim drive --intruders 0.05` (boxes put down under the view, stop 36; 3 x
+//!   20 worlds) had 38 collisions with the backup alone, 2 with the memory, 126 without the
+//!   laser;
 //! - **ruling out hidden feet** (`[decide] front_range_clears_hidden`, off): a floor-mask
 //!   column covered down to its bottom row stores an obstacle foot 0.45 m nearer than the
 //!   nearest floor the camera could show ([`crate::memory`]), which stops the robot for things
@@ -101,6 +109,62 @@ impl Fan {
             })
     }
 
+    /// Points the fan could have hit that agree with `reading` (what the obstacle memory
+    /// stores of it, [`crate::memory::ObstacleMemory::observe_range`]). The wire carries only
+    /// the seven corridor distances, not where across its corridor each hit lay; for each
+    /// heading that hit something (below the reach less a centimetre), this tries points
+    /// across that corridor at the reading's distance, 5 cm apart, inside the fan (half a
+    /// degree of slack at its edge), and keeps the one that agrees with the readings of the
+    /// other corridors it falls in (it lies no nearer than their reading: a point that lowered
+    /// another heading would be an obstacle the reading says is not there) and explains the
+    /// most of them. For a single hit the kept points lie within a few centimetres of it.
+    pub fn hit_points(&self, reading: &FreeSpace) -> heapless::Vec<(f32, f32), 7> {
+        let half = CORRIDOR_WIDTH_M as f32 / 2.0;
+        let mut out = heapless::Vec::new();
+        for (&f, &deg) in reading.iter().zip(HEADINGS_DEG.iter()) {
+            if !(f.is_finite() && f < self.max_reading_m() - 0.01) {
+                continue;
+            }
+            let (s, c) = (deg as f32).to_radians().sin_cos();
+            // (the ranking key below, the point)
+            type Ranked = ((bool, u32, f32, f32), (f32, f32));
+            let mut best: Option<Ranked> = None;
+            for k in -6i32..=6 {
+                let l = k as f32 / 6.0 * (half - 0.005);
+                let (x, y) = (f * c - l * s, f * s + l * c);
+                let dx = x - self.origin_x_m;
+                let inside = dx > 0.0
+                    && y.atan2(dx).to_degrees().abs() <= self.half_angle_deg + 0.5
+                    && dx.hypot(y) <= self.range_m + 0.01;
+                if !inside {
+                    continue;
+                }
+                // How much nearer than a corridor's reading the point lies (the worst over the
+                // corridors it falls in), and how many readings it explains (within 3 cm).
+                let (mut violation, mut explains) = (0.0f32, 0u32);
+                for (&d2, &f2) in HEADINGS_DEG.iter().zip(reading) {
+                    let (s2, c2) = (d2 as f32).to_radians().sin_cos();
+                    let (along, lateral) = (x * c2 + y * s2, -x * s2 + y * c2);
+                    if along > 0.0 && lateral.abs() <= half {
+                        violation = violation.max(f2 - along);
+                        explains += u32::from((f2 - along).abs() < 0.03);
+                    }
+                }
+                // Best: agrees with every reading (within 2 cm), then explains the most of
+                // them (a single obstacle is the nearest hit of every corridor it lies in),
+                // then the least disagreement, then nearest the corridor's centre line.
+                let key = (violation > 0.02, u32::MAX - explains, violation, l.abs());
+                if best.as_ref().is_none_or(|(k, _)| key < *k) {
+                    best = Some((key, (x, y)));
+                }
+            }
+            if let Some((_, p)) = best {
+                let _ = out.push(p);
+            }
+        }
+        out
+    }
+
     /// The reading from hit points: per heading, the distance along it to the nearest of the
     /// robot-frame points `(x, y)` inside its corridor (as the obstacle memory measures it),
     /// capped at [`Fan::max_reading_m`].
@@ -116,6 +180,49 @@ impl Fan {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn hit_points_put_a_single_hit_back_where_it_was() {
+        let fan = Fan::PEPPER;
+        for hit in [
+            (0.35, 0.0),
+            (0.42, 0.1),
+            (0.7, -0.25),
+            (0.3, 0.12),
+            (1.2, 0.4),
+        ] {
+            let reading = fan.reading([hit]);
+            let points = fan.hit_points(&reading);
+            let hit_headings = reading.iter().filter(|&&f| f < fan.max_reading_m()).count();
+            assert_eq!(points.len(), hit_headings, "{hit:?}: {reading:?}");
+            assert!(!points.is_empty(), "{hit:?}");
+            for &(x, y) in &points {
+                let off = (x - hit.0).hypot(y - hit.1);
+                assert!(
+                    off < 0.06,
+                    "{hit:?}: point ({x:.3}, {y:.3}) is {off:.3} m off"
+                );
+            }
+            // Read back, the points give the reading again, to the lateral step's precision.
+            let again = fan.reading(points.iter().copied());
+            for (a, b) in again.iter().zip(&reading) {
+                assert!(
+                    (a - b).abs() < 0.04,
+                    "{hit:?}: {again:?} against {reading:?}"
+                );
+            }
+        }
+        // Nothing hit: no points, whether the reach is the fan's or the bridge's 1556 mm.
+        assert!(fan.hit_points(&fan.reading([])).is_empty());
+        assert!(fan.hit_points(&[1.556; 7]).is_empty());
+        // A wall 0.8 m ahead, across the fan: no point nearer than the reading of any corridor it lies in.
+        let wall: Vec<(f32, f32)> = (-8..=8).map(|k| (0.8, k as f32 * 0.05)).collect();
+        let reading = fan.reading(wall.iter().copied());
+        let again = fan.reading(fan.hit_points(&reading).iter().copied());
+        for (a, b) in again.iter().zip(&reading) {
+            assert!(*a > b - 0.04, "{again:?} against {reading:?}");
+        }
+    }
 
     #[test]
     fn the_fan_covers_the_corridor_edges_only_away_from_the_robot() {

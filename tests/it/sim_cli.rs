@@ -173,6 +173,45 @@ fn drive_reports_totals_as_a_json_line() {
 }
 
 #[test]
+fn drive_puts_intruders_under_the_view_and_counts_the_collisions_with_them() {
+    let run = |intruders: &str| {
+        let out = ok(&[
+            "sim",
+            "drive",
+            "--worlds",
+            "2",
+            "--seed",
+            "1",
+            "--policy",
+            "random",
+            "--moves",
+            "25",
+            "--size",
+            "80x60",
+            "--intruders",
+            intruders,
+        ]);
+        let lines: Vec<&str> = out.lines().collect();
+        let v: serde_json::Value = serde_json::from_str(lines[3]).unwrap();
+        (lines[2].to_string(), v)
+    };
+    // After every move: a random walk of 0.4 m steps runs into some of them.
+    let (total, v) = run("1");
+    let placed = v["intruders"].as_u64().unwrap();
+    let hit = v["intruder_collisions"].as_u64().unwrap();
+    assert!(placed >= 4, "{v}");
+    assert!(hit > 0 && hit <= v["collisions"].as_u64().unwrap(), "{v}");
+    assert!(total.contains(&format!("intruders {placed} (collisions with them {hit})")));
+    // None: the summary says nothing of them and the JSON counts zero.
+    let (total, v) = run("0");
+    assert!(!total.contains("intruders"), "{total}");
+    assert_eq!(v["intruders"], 0);
+    let out = navcam(&["sim", "drive", "--intruders", "1.5"]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("not a chance"));
+}
+
+#[test]
 fn bad_arguments_are_reported() {
     let out = navcam(&[
         "sim", "dataset", "--out", "/tmp/x", "--n", "4", "--size", "10x10",
