@@ -89,7 +89,9 @@ pub struct DecideConfig {
     /// With `front_range` and `memory`: what the reading hits goes into the obstacle memory
     /// as seen points ([`ObstacleMemory::observe_range`]), so that a box the laser found at
     /// the robot's feet still stops a step after a turn has taken it out of the fan. Default
-    /// true (stop 36: `navcam sim drive --intruders`, boxes put down in the blind zone).
+    /// true (stop 36, `navcam sim drive --intruders 0.05`, boxes put down in the blind zone,
+    /// 3 x 20 worlds: 2 collisions against 38 without it; the static worlds, 4 x 50: 6
+    /// collisions in 2,926 m against 6 in 2,938 m).
     pub front_range_memory: bool,
 }
 
