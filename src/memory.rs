@@ -427,15 +427,20 @@ fn to_robot(pose: Pose, p: (f32, f32)) -> (f32, f32) {
 
 /// Lowers each heading's free distance to a robot-frame point `(x, y)` inside its corridor.
 pub(crate) fn corridor_min(f: &mut FreeSpace, x: f32, y: f32) {
-    let half = CORRIDOR_WIDTH_M as f32 / 2.0;
     for (fi, &deg) in f.iter_mut().zip(HEADINGS_DEG.iter()) {
-        let (s, c) = (deg as f32).to_radians().sin_cos();
-        let along = x * c + y * s;
-        let lateral = -x * s + y * c;
-        if along > 0.0 && lateral.abs() <= half && along < *fi {
-            *fi = along;
+        if let Some(along) = along_corridor(deg, x, y) {
+            *fi = fi.min(along);
         }
     }
+}
+
+/// The distance along heading `deg` of robot-frame point `(x, y)`, if the point lies ahead
+/// inside that heading's [`CORRIDOR_WIDTH_M`]-wide corridor.
+pub(crate) fn along_corridor(deg: i32, x: f32, y: f32) -> Option<f32> {
+    let (s, c) = (deg as f32).to_radians().sin_cos();
+    let along = x * c + y * s;
+    let lateral = -x * s + y * c;
+    (along > 0.0 && lateral.abs() <= CORRIDOR_WIDTH_M as f32 / 2.0).then_some(along)
 }
 
 /// A floor mask as `rig`'s left camera sees a flat floor: 255 where the pixel's floor point

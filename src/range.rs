@@ -54,6 +54,7 @@
 //! 1.5 m range, 10 cm above the floor. Near the robot the fan does not cover the corridor's
 //! edges (it covers the full 0.6 m width only from 0.58 m ahead), so hidden feet there are kept.
 
+use crate::memory::along_corridor;
 use crate::nav::{CORRIDOR_WIDTH_M, FreeSpace, HEADINGS_DEG};
 
 /// A hidden foot is ruled out only if it lies at least this much nearer than the reading (m).
@@ -89,23 +90,25 @@ impl Fan {
     /// Whether the robot-frame floor point `(x, y)` lies inside the fan (1 degree inside its
     /// edge) and within its range.
     pub fn covers(&self, x: f32, y: f32) -> bool {
+        self.within(x, y, -1.0, 0.0)
+    }
+
+    /// Whether `(x, y)` lies ahead of the fan's origin, within its opening widened by
+    /// `slack_deg` and its range lengthened by `slack_m`.
+    fn within(&self, x: f32, y: f32, slack_deg: f32, slack_m: f32) -> bool {
         let dx = x - self.origin_x_m;
-        if dx <= 0.0 {
-            return false;
-        }
-        let angle = y.atan2(dx).to_degrees().abs();
-        angle <= self.half_angle_deg - 1.0 && dx.hypot(y) <= self.range_m
+        dx > 0.0
+            && y.atan2(dx).to_degrees().abs() <= self.half_angle_deg + slack_deg
+            && dx.hypot(y) <= self.range_m + slack_m
     }
 
     /// Whether `reading` rules out an obstacle at robot-frame point `(x, y)`: the point lies
     /// inside the fan and, in some heading's corridor, clearly nearer than the nearest hit.
     pub fn rules_out(&self, reading: &FreeSpace, x: f32, y: f32) -> bool {
-        let half = CORRIDOR_WIDTH_M as f32 / 2.0;
+        // (Inside the fan every point lies ahead in each corridor it falls in.)
         self.covers(x, y)
             && HEADINGS_DEG.iter().zip(reading).any(|(&deg, &f)| {
-                let (s, c) = (deg as f32).to_radians().sin_cos();
-                let (along, lateral) = (x * c + y * s, -x * s + y * c);
-                lateral.abs() <= half && along < f - RULE_OUT_MARGIN_M
+                along_corridor(deg, x, y).is_some_and(|along| along < f - RULE_OUT_MARGIN_M)
             })
     }
 
@@ -132,20 +135,14 @@ impl Fan {
             for k in -6i32..=6 {
                 let l = k as f32 / 6.0 * (half - 0.005);
                 let (x, y) = (f * c - l * s, f * s + l * c);
-                let dx = x - self.origin_x_m;
-                let inside = dx > 0.0
-                    && y.atan2(dx).to_degrees().abs() <= self.half_angle_deg + 0.5
-                    && dx.hypot(y) <= self.range_m + 0.01;
-                if !inside {
+                if !self.within(x, y, 0.5, 0.01) {
                     continue;
                 }
                 // How much nearer than a corridor's reading the point lies (the worst over the
                 // corridors it falls in), and how many readings it explains (within 3 cm).
                 let (mut violation, mut explains) = (0.0f32, 0u32);
                 for (&d2, &f2) in HEADINGS_DEG.iter().zip(reading) {
-                    let (s2, c2) = (d2 as f32).to_radians().sin_cos();
-                    let (along, lateral) = (x * c2 + y * s2, -x * s2 + y * c2);
-                    if along > 0.0 && lateral.abs() <= half {
+                    if let Some(along) = along_corridor(d2, x, y) {
                         violation = violation.max(f2 - along);
                         explains += u32::from((f2 - along).abs() < 0.03);
                     }

@@ -1,24 +1,9 @@
 //! `navcam disparity` as a whole binary: PFM orientation and values on a synthetic pair, the
 //! JSON report, colour PNG output, rectification with a calibration file, and clear errors.
 
+// How to start the binary (through `NAVCAM_BIN_RUNNER` under qemu).
+use crate::common::navcam;
 use crate::stereo_common as common;
-
-use std::process::Command;
-
-/// The binary under test, started through `NAVCAM_BIN_RUNNER` (e.g. `qemu-aarch64 -L
-/// /usr/aarch64-linux-gnu`) when the tests run under an emulator.
-fn navcam() -> Command {
-    let bin = env!("CARGO_BIN_EXE_navcam");
-    match std::env::var("NAVCAM_BIN_RUNNER") {
-        Ok(runner) if !runner.trim().is_empty() => {
-            let mut parts = runner.split_whitespace();
-            let mut cmd = Command::new(parts.next().expect("non-empty runner"));
-            cmd.args(parts).arg(bin);
-            cmd
-        }
-        _ => Command::new(bin),
-    }
-}
 
 /// The JSON report (the last line of stdout) of a run that must have succeeded.
 fn json_report(out: std::process::Output) -> serde_json::Value {

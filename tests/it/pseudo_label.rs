@@ -4,7 +4,7 @@
 
 use crate::stereo_common as common;
 // How to start the binary (through `NAVCAM_BIN_RUNNER` under qemu).
-use crate::common as bin;
+use crate::common::navcam;
 
 use navcam::dataset::pseudo::{FLOOR, OTHER, PseudoLabeler, PseudoParams, TruthCounts, UNKNOWN};
 use navcam::image::{Gray, Rgb, gray_to_rgb};
@@ -91,7 +91,7 @@ fn cli_pseudo_labels_a_committed_session_and_its_labels_are_scored() {
     let session = common::data("sessions/sim-walk-furnished");
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("pseudo");
-    let o = bin::navcam()
+    let o = navcam()
         .args(["dataset", "pseudo-label", "--session"])
         .arg(&session)
         .arg("--out")
